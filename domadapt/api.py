@@ -1,0 +1,224 @@
+"""The library's top-level operations, shared by the CLI: fit a recipe, re-evaluate a run, extract images."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .errors import RecipeError, RunDirError
+from .recipe import Recipe, dump_recipe, load_recipe, parse_recipe, read_recipe_file
+from .tasks import TaskEnv, TaskResult
+
+__all__ = ["fit", "evaluate", "extract", "prepare_run_dir", "FitResult", "load_run_recipe"]
+
+# Training options that may change between a run and its resumption without changing what is computed.
+_RESUMABLE_CHANGES = {"epochs", "decay_epochs", "checkpoint_every", "sample_every", "log_every", "device",
+                      "num_workers", "threads"}
+
+
+@dataclass
+class FitResult:
+    run_dir: Path
+    method: Any
+    task: TaskResult | None
+    train_seconds: float
+    task_seconds: float
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+def load_run_recipe(run_dir: str | Path) -> Recipe:
+    """The resolved recipe a run saved.
+
+    Raises:
+        RunDirError: when ``run_dir`` holds no ``recipe.yaml``.
+    """
+    path = Path(run_dir) / "recipe.yaml"
+    if not path.is_file():
+        raise RunDirError(f"{run_dir} is not a run directory (no recipe.yaml)")
+    return parse_recipe(read_recipe_file(path), source=str(path))
+
+
+def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            out += _diff(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return [] if a == b else [prefix]
+
+
+def prepare_run_dir(run_dir: str | Path, recipe: Recipe, resume: bool = False, force: bool = False) -> Path:
+    """Make ``run_dir`` ready: new, or resumed, or (with ``force``) emptied.
+
+    Raises:
+        RunDirError: when the directory exists and neither ``resume`` nor ``force`` is set, when ``resume`` finds
+            no checkpoint, or when the recipe differs from the run's own in something that changes the result.
+    """
+    run_dir = Path(run_dir)
+    if resume and force:
+        raise RunDirError("--resume and --force contradict each other; pass one")
+    exists = run_dir.exists() and any(run_dir.iterdir())
+    if resume:
+        if not (run_dir / "checkpoints" / "last.pt").is_file():
+            raise RunDirError(f"nothing to resume in {run_dir}: no checkpoints/last.pt")
+        saved = load_run_recipe(run_dir).to_dict()
+        changed = [k for k in _diff(saved, recipe.to_dict())
+                   if not (k.startswith("train.") and k.split(".", 1)[1] in _RESUMABLE_CHANGES)]
+        if changed:
+            raise RunDirError(f"the recipe differs from the one {run_dir} was started with, at "
+                              f"{', '.join(changed)}; resume with the same recipe or start a new run")
+        return run_dir
+    if exists:
+        if not force:
+            raise RunDirError(f"run directory {run_dir} exists already; pass --resume to continue it or --force "
+                              f"to replace it")
+        if not (run_dir / "recipe.yaml").is_file():
+            raise RunDirError(f"refusing to --force {run_dir}: it is not a run directory (no recipe.yaml)")
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "recipe.yaml").write_text(dump_recipe(recipe))
+    return run_dir
+
+
+def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None,
+                  precision: Any = None, progress: Any = None) -> TaskEnv:
+    return TaskEnv(
+        method=method, method_name=recipe.method.name,
+        source=recipe.source.cls(recipe.source.config), target=recipe.target.cls(recipe.target.config),
+        image_size=recipe.data.image_size, channels=recipe.data.channels, device=device, seed=recipe.seed,
+        run_dir=run_dir, autocast=precision.autocast if precision is not None else contextlib.nullcontext,
+        progress=progress)
+
+
+def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None, precision: Any = None,
+             progress: Any = None, task_name: str | None = None) -> TaskResult:
+    """Fit and evaluate the recipe's task head (or the task ``task_name`` with its default options)."""
+    spec = recipe.task
+    if task_name is not None and (spec is None or spec.name != task_name):
+        from .recipe import _resolve
+        spec = _resolve("tasks", {"name": task_name}, "--task", None)
+    if spec is None:
+        raise RecipeError("the recipe names no task; add a 'task' section or pass --task", "task")
+    task = spec.cls(spec.config)
+    env = make_task_env(recipe, method, device, run_dir, precision, progress)
+    return task.run(env)
+
+
+def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, overrides: list[str] | None = None,
+        resume: bool = False, force: bool = False, show_progress: bool = True, console: Any = None,
+        progress_factory: Any = None) -> FitResult:
+    """Train the recipe's method, then fit and evaluate its task; writes everything under ``run_dir``.
+
+    Returns:
+        A :class:`FitResult`; ``run_dir/metrics.json`` holds the task's table and details and the timings.
+    """
+    from .train.trainer import Trainer
+
+    if not isinstance(recipe, Recipe):
+        recipe = load_recipe(recipe, overrides)
+    run_dir = Path(run_dir) if run_dir is not None else Path("runs") / recipe.name
+    rank = int(os.environ.get("RANK", "0"))
+    if rank == 0:
+        prepare_run_dir(run_dir, recipe, resume=resume, force=force)
+    trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console)
+    t0 = time.perf_counter()
+    method = trainer.fit()
+    train_seconds = time.perf_counter() - t0
+    result, task_seconds = None, 0.0
+    if recipe.task is not None and rank == 0:
+        t1 = time.perf_counter()
+        result = run_task(recipe, method, trainer.device, run_dir, trainer.precision, progress_factory)
+        task_seconds = time.perf_counter() - t1
+        _write_json(run_dir / "metrics.json", {
+            "recipe": recipe.name, "method": recipe.method.name, **result.to_dict(),
+            "train_seconds": round(train_seconds, 2), "task_seconds": round(task_seconds, 2),
+            "device": str(trainer.device), "precision": trainer.precision.name})
+    return FitResult(run_dir, method, result, train_seconds, task_seconds)
+
+
+def evaluate(run_dir: str | Path, task: str | None = None, device: str = "auto", progress_factory: Any = None
+             ) -> TaskResult:
+    """Re-evaluate a finished run from its checkpoint; writes ``run_dir/eval_<task>.json``.
+
+    Raises:
+        RunDirError, CheckpointError: when the run directory or its checkpoint is missing or broken.
+    """
+    from .train.precision import resolve_device, resolve_precision
+    from .train.trainer import load_method
+
+    run_dir = Path(run_dir)
+    recipe = load_run_recipe(run_dir)
+    dev = resolve_device(device)
+    method = load_method(recipe, run_dir, dev)
+    precision = resolve_precision(recipe.train.precision, dev)
+    result = run_task(recipe, method, dev, run_dir, precision, progress_factory, task_name=task)
+    _write_json(run_dir / f"eval_{result.task}.json", result.to_dict())
+    return result
+
+
+def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Path, device: str = "auto",
+            force: bool = False) -> list[Path]:
+    """Write ``method.encode`` of every image under ``images`` (a file or a folder) as PNG files under ``out``.
+
+    Invariant images are non-negative and unbounded; each is scaled by its own maximum into 8 bits.
+
+    Raises:
+        RunDirError: when ``out`` exists and is not empty (without ``force``).
+        DataError: when ``images`` holds no readable image.
+    """
+    from torchvision.utils import save_image
+
+    from .data.image_folder import IMAGE_EXTENSIONS, list_images, read_image
+    from .data.transforms import match_channels, resize, to_model_range
+    from .errors import DataError
+    from .methods.base import check_domain
+    from .train.precision import resolve_device
+    from .train.trainer import load_method
+
+    try:
+        domain = check_domain(domain)
+    except ValueError as exc:
+        raise RecipeError(str(exc), "--domain") from None
+    run_dir, images, out = Path(run_dir), Path(images), Path(out)
+    recipe = load_run_recipe(run_dir)
+    if images.is_dir():
+        paths = list_images(images)
+    elif images.is_file():
+        paths = [images]
+    else:
+        raise DataError(f"--images {images} does not exist")
+    if not paths:
+        raise DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {images}")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise RunDirError(f"output folder {out} exists and is not empty; pass --force to write into it")
+    dev = resolve_device(device)
+    method = load_method(recipe, run_dir, dev)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    with torch.no_grad():
+        for p in paths:
+            x = to_model_range(resize(match_channels(read_image(p), recipe.data.channels), recipe.data.image_size))
+            y = method.encode(x.unsqueeze(0).to(dev), domain).float().cpu()[0]
+            if y.min() < 0:  # a translation in [-1, 1]
+                y = (y + 1) / 2
+            else:
+                y = y / y.max().clamp_min(1e-8)
+            rel = p.relative_to(images) if images.is_dir() else Path(p.name)
+            target = (out / rel).with_suffix(".png")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            save_image(y.clamp(0, 1), target)
+            written.append(target)
+    return written

@@ -1,0 +1,194 @@
+"""The ``domadapt`` command line.
+
+Every error a user can cause ends as one readable line on stderr and a non-zero exit code, never a traceback
+(``DOMADAPT_DEBUG=1`` shows the traceback of an unexpected error).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+import traceback
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from .errors import DomadaptError
+
+app = typer.Typer(no_args_is_help=True, add_completion=False,
+                  help="Learn domain-invariant image representations from unpaired data and evaluate task heads "
+                       "across domains.")
+recipes_app = typer.Typer(no_args_is_help=True, help="Work with recipes.")
+app.add_typer(recipes_app, name="recipes")
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def _friendly(fn):
+    """Turn domadapt errors into one line on stderr and exit code 1 (2 for unexpected errors)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except DomadaptError as exc:
+            err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted; the last checkpoint is kept (resume with --resume)")
+            raise typer.Exit(130) from None
+        except (typer.Exit, typer.Abort):
+            raise
+        except Exception as exc:  # a bug: say so in one line unless debugging
+            if os.environ.get("DOMADAPT_DEBUG"):
+                traceback.print_exc()
+            err_console.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc} "
+                              f"(set DOMADAPT_DEBUG=1 for the traceback)", highlight=False, soft_wrap=True)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+class _TaskProgress:
+    """A small progress context for task heads, drawn with rich."""
+
+    def __init__(self, description: str, total: int, enabled: bool = True):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        self.progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TimeRemainingColumn(), console=console, disable=not enabled)
+        self.description, self.total = description, total
+
+    def __enter__(self):
+        self.progress.__enter__()
+        self.task = self.progress.add_task(self.description, total=self.total)
+        return self
+
+    def advance(self, n: int = 1):
+        self.progress.advance(self.task, n)
+
+    def __exit__(self, *exc):
+        self.progress.__exit__(*exc)
+
+
+def _progress_factory(quiet: bool):
+    return lambda description, total: _TaskProgress(description, total, enabled=not quiet)
+
+
+@app.command()
+@_friendly
+def fit(
+    recipe: Annotated[Path, typer.Argument(help="The recipe YAML file.", exists=True, dir_okay=False)],
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override a recipe value: key.path=value "
+                                                                    "(repeatable).")] = None,
+    out: Annotated[Optional[Path], typer.Option(help="Run directory (default: runs/<recipe name>).")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out from its checkpoint.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing run directory.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
+):
+    """Train the recipe's method, then fit and evaluate its task head; prints the paper-style table."""
+    from .api import fit as run_fit
+    from .recipe import load_recipe
+
+    r = load_recipe(recipe, set_ or [])
+    result = run_fit(r, out, resume=resume, force=force, show_progress=not quiet, console=console,
+                     progress_factory=_progress_factory(quiet))
+    if int(os.environ.get("RANK", "0")) != 0:
+        return
+    console.print(f"trained {r.method.name} in {result.train_seconds:.1f} s; run directory: {result.run_dir}")
+    if result.task is not None:
+        console.print(result.task.table(r.method.name))
+        console.print(f"task {result.task.task} took {result.task_seconds:.1f} s; "
+                      f"metrics in {result.run_dir / 'metrics.json'}")
+
+
+@app.command("eval")
+@_friendly
+def eval_(
+    task: Annotated[str, typer.Option(help="The task to evaluate (e.g. classification, segmentation).")],
+    run: Annotated[Path, typer.Option(help="A finished run directory.", exists=True, file_okay=False)],
+    device: Annotated[str, typer.Option(help="cpu, cuda or auto.")] = "auto",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+):
+    """Re-evaluate a finished run's method with a task head, from its checkpoint."""
+    from .api import evaluate, load_run_recipe
+
+    _check_device(device)
+    result = evaluate(run, task, device, progress_factory=_progress_factory(quiet))
+    console.print(result.table(load_run_recipe(run).method.name))
+    console.print(f"written {run / f'eval_{result.task}.json'}")
+
+
+@app.command()
+@_friendly
+def extract(
+    run: Annotated[Path, typer.Option(help="A finished run directory.", exists=True, file_okay=False)],
+    domain: Annotated[str, typer.Option(help="The domain of the images: A (source) or B (target).")],
+    images: Annotated[Path, typer.Option(help="An image file or a folder of images.", exists=True)],
+    out: Annotated[Path, typer.Option(help="Where to write the PNG files.")],
+    device: Annotated[str, typer.Option(help="cpu, cuda or auto.")] = "auto",
+    force: Annotated[bool, typer.Option("--force", help="Write into a non-empty output folder.")] = False,
+):
+    """Write the method's encoding (for MDI: the invariant image) of each image as PNG."""
+    from .api import extract as run_extract
+
+    _check_device(device)
+    written = run_extract(run, domain, images, out, device, force)
+    console.print(f"wrote {len(written)} image(s) to {out}")
+
+
+def _check_device(device: str) -> None:
+    from .errors import RecipeError
+    if device not in ("auto", "cpu", "cuda"):
+        raise RecipeError(f"unknown device {device!r}; expected auto, cpu or cuda", "--device")
+
+
+@app.command()
+@_friendly
+def plugins():
+    """List every registered plugin by group with its distribution, and the broken ones with their error."""
+    from . import registry
+
+    ok, bad = registry.check_all()
+    table = Table(title="domadapt plugins")
+    for col in ("group", "name", "distribution"):
+        table.add_column(col)
+    for rec in sorted(ok, key=lambda r: (r.group, r.name)):
+        table.add_row(rec.group, rec.name, rec.distribution)
+    console.print(table)
+    if bad:
+        err_console.print(f"[bold red]{len(bad)} broken plugin(s):[/]")
+        for rec in bad:
+            err_console.print(f"  {rec.group} {rec.name} ({rec.distribution}): {rec.error}", highlight=False,
+                              soft_wrap=True)
+
+
+@recipes_app.command("check")
+@_friendly
+def recipes_check(
+    recipe: Annotated[Path, typer.Argument(help="The recipe YAML file.", exists=True, dir_okay=False)],
+    set_: Annotated[Optional[list[str]], typer.Option("--set", help="Override: key.path=value.")] = None,
+    show: Annotated[bool, typer.Option("--show", help="Print the resolved recipe.")] = False,
+):
+    """Validate a recipe (every key, type, value and plugin) without running it."""
+    from .recipe import dump_recipe, load_recipe
+
+    r = load_recipe(recipe, set_ or [])
+    losses = ", ".join(f"{s.name}×{s.weight:g}" for s in r.losses) or "none"
+    console.print(f"ok: {r.name}: {r.source.name} → {r.target.name}, method {r.method.name}, losses {losses}, "
+                  f"task {r.task.name if r.task else 'none'}", highlight=False)
+    if show:
+        console.print(dump_recipe(r), highlight=False, markup=False)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""The data-source contract.
+
+A data source is a plugin in the ``domadapt.datasets`` group. A recipe names one per domain (``data.source`` is
+domain A, ``data.target`` domain B). :meth:`DataSource.load` returns a ``torch.utils.data.Dataset`` for a split
+whose items are ``(image, label)``: ``image`` a float tensor (C, H, W) with values in [0, 1], ``label`` an int
+(``-1`` where the source has no labels). Sources that fit in memory return :class:`TensorImages`.
+
+Every source says what it is in :attr:`DataSource.description`; a stand-in or synthetic dataset is named as such.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch.utils.data import Dataset
+
+__all__ = ["DataSource", "TensorImages", "SPLITS"]
+
+SPLITS = ("train", "test")
+
+
+class TensorImages(Dataset):
+    """Images held in memory: ``images`` (N, C, H, W) float in [0, 1] or uint8, ``labels`` (N,) int64."""
+
+    def __init__(self, images: torch.Tensor, labels: torch.Tensor | None = None):
+        if images.ndim != 4:
+            raise ValueError(f"images must be (N, C, H, W), got shape {tuple(images.shape)}")
+        self.images = images
+        self.labels = labels if labels is not None else torch.full((images.shape[0],), -1, dtype=torch.long)
+        if self.labels.shape[0] != images.shape[0]:
+            raise ValueError(f"{images.shape[0]} images but {self.labels.shape[0]} labels")
+
+    def __len__(self) -> int:
+        return self.images.shape[0]
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, int]:
+        img = self.images[i]
+        if img.dtype == torch.uint8:
+            img = img.float() / 255.0
+        return img, int(self.labels[i])
+
+    def all(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every image as float in [0, 1] and every label."""
+        imgs = self.images.float() / 255.0 if self.images.dtype == torch.uint8 else self.images
+        return imgs, self.labels
+
+
+class DataSource:
+    """Base class of the data sources.
+
+    Subclasses set ``Config`` (a dataclass of options, e.g. ``root``), ``description`` and ``num_classes``, and
+    implement :meth:`load`.
+
+    Raises (from :meth:`load`):
+        DataError: when the files are missing or not in the published layout, saying where they should be.
+    """
+
+    Config: ClassVar[type | None] = None
+    description: ClassVar[str] = ""
+    num_classes: ClassVar[int | None] = None
+    class_names: ClassVar[tuple[str, ...] | None] = None
+
+    def __init__(self, config: Any = None):
+        self.config = config if config is not None or self.Config is None else self.Config()
+
+    def load(self, split: str) -> Dataset:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def check_split(split: str, where: str) -> str:
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r} for {where}; expected one of {', '.join(SPLITS)}")
+    return split

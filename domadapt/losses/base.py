@@ -1,0 +1,50 @@
+"""The contract between a method's forward pass and the constraint losses that use it.
+
+A method builds a typed *context* (a dataclass per method, see :mod:`domadapt.methods.base`) whose tensors are
+computed on first use. A loss declares the tensor names it ``needs``; the recipe loader rejects a loss whose needs
+the method does not produce. Because context tensors are lazy, a forward pass that no loss in the recipe uses is
+never run.
+
+Every loss is computed for both directions and returns its terms by direction (``{"A": ..., "B": ...}``); the
+objective multiplies their sum by the loss's recipe weight.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+__all__ = ["ConstraintLoss"]
+
+
+class ConstraintLoss(nn.Module):
+    """Base class of the constraint losses.
+
+    Subclasses set ``needs`` (context tensor names), optionally a ``Config`` dataclass of their options, and
+    implement :meth:`forward`. A loss that also trains discriminators (the adversarial loss) implements
+    :meth:`discriminator_loss`; a loss that keeps state across steps (an image pool) implements
+    :meth:`extra_state_dict` and :meth:`load_extra_state_dict` so checkpoints can hold it.
+    """
+
+    needs: ClassVar[tuple[str, ...]] = ()
+    Config: ClassVar[type | None] = None
+    uses_discriminators: ClassVar[bool] = False
+
+    def __init__(self, config: Any = None):
+        super().__init__()
+        self.config = config if config is not None or self.Config is None else self.Config()
+
+    def forward(self, ctx: Any) -> dict[str, torch.Tensor]:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def discriminator_loss(self, ctx: Any) -> dict[str, torch.Tensor]:
+        """Terms that train the discriminators; empty for losses that do not."""
+        return {}
+
+    def extra_state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_extra_state_dict(self, state: dict[str, Any]) -> None:
+        return None

@@ -1,0 +1,112 @@
+"""The method contract: nets, a lazy typed context for the losses, and ``encode`` for the tasks.
+
+A method owns its nets (generators/encoders trained by one optimiser, discriminators by another) and describes one
+training step's forward pass as a *context*: a dataclass per method whose tensors are ``functools.cached_property``
+attributes, computed the first time a loss reads them. :meth:`Method.produces` lists the tensor names, so the recipe
+loader can check each loss's ``needs`` before training starts, and a forward pass no loss needs is never run.
+
+After training, :meth:`Method.encode` maps images of one domain to the representation the task heads consume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import torch
+from torch import nn
+
+__all__ = ["Context", "Method", "Domain", "DOMAINS"]
+
+Domain = Literal["A", "B"]
+DOMAINS: tuple[str, str] = ("A", "B")
+
+
+@dataclass(eq=False)
+class Context:
+    """One training step's inputs; subclasses add lazily computed tensors as ``cached_property`` attributes.
+
+    Attributes:
+        method: the method whose nets compute the tensors.
+        x_a: a batch of domain A images, in [-1, 1].
+        x_b: a batch of domain B images, in [-1, 1].
+    """
+
+    method: Any
+    x_a: torch.Tensor
+    x_b: torch.Tensor
+
+    @property
+    def discriminators(self) -> dict[str, nn.Module]:
+        """``{"A": D_A, "B": D_B}``: the discriminator of each domain."""
+        return {"A": self.method.D_A, "B": self.method.D_B}
+
+    @classmethod
+    def tensor_names(cls) -> tuple[str, ...]:
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "method"]
+        for klass in reversed(cls.__mro__):
+            for name, value in vars(klass).items():
+                if isinstance(value, functools.cached_property) and not name.startswith("_") and name not in names:
+                    names.append(name)
+        return tuple(names)
+
+
+class Method(nn.Module):
+    """Base class of the invariance learners.
+
+    Subclasses set ``Context`` (their context dataclass), optionally ``Config`` (a dataclass of options), and
+    implement :meth:`encode`; trainable ones build their nets in ``__init__`` and name them in
+    :meth:`generator_nets` and :meth:`discriminator_nets`.
+
+    Args:
+        config: an instance of ``Config`` (or ``None`` for its defaults).
+        channels: the number of image channels of both domains.
+    """
+
+    Config: ClassVar[type | None] = None
+    Context: ClassVar[type[Context]] = Context
+    trainable: ClassVar[bool] = True
+
+    def __init__(self, config: Any = None, channels: int = 3):
+        super().__init__()
+        self.config = config if config is not None or self.Config is None else self.Config()
+        self.channels = channels
+
+    @classmethod
+    def produces(cls) -> tuple[str, ...]:
+        """The tensor names this method's context provides to losses."""
+        return cls.Context.tensor_names()
+
+    def context(self, x_a: torch.Tensor, x_b: torch.Tensor) -> Context:
+        """The lazy context of one training step on a batch of each domain."""
+        return self.Context(self, x_a, x_b)
+
+    def generator_nets(self) -> dict[str, nn.Module]:
+        """The nets the generator optimiser trains (generators, encoders, invariant model)."""
+        return {}
+
+    def discriminator_nets(self) -> dict[str, nn.Module]:
+        """The nets the discriminator optimiser trains."""
+        return {}
+
+    def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:  # pragma: no cover - interface
+        """Map images of ``domain`` ("A" or "B"), in [-1, 1], to the representation the tasks consume."""
+        raise NotImplementedError
+
+    def encoded_channels(self) -> int:
+        """Channels of :meth:`encode`'s output."""
+        return self.channels
+
+    def visuals(self, ctx: Context) -> list[torch.Tensor]:
+        """Rows of the training-progress image grid (inputs first), each in [-1, 1] or [0, inf)."""
+        return [ctx.x_a, ctx.x_b]
+
+
+def check_domain(domain: str) -> str:
+    """Normalise a domain name, raising ``ValueError`` naming the bad value."""
+    d = str(domain).upper()
+    if d not in DOMAINS:
+        raise ValueError(f"unknown domain {domain!r}; expected 'A' (source) or 'B' (target)")
+    return d

@@ -1,0 +1,91 @@
+"""Plain CycleGAN translation (Zhu et al., ICCV 2017): the translation baseline of the MDI paper's tables.
+
+Two ResNet generators ``G_AB: A -> B`` and ``G_BA: B -> A`` and two 70x70 PatchGAN discriminators, with the
+official architectures and N(0, 0.02) initialisation. ``encode`` translates images into the other domain; which
+domain's images are translated is ``translate``: ``target`` (default; the MDI paper's protocol: references stay as
+they are, queries are translated into the reference domain), ``source`` (source images are translated to look like
+the target, the pixel-level adaptation protocol for classification), or ``both``.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from ..config import bounded
+from ..nets import NLayerDiscriminator, ResnetGenerator, init_weights
+from .base import Context, Method, check_domain
+
+
+@dataclass(eq=False)
+class CycleGANContext(Context):
+    """Tensors of one CycleGAN step. ``x_ab = G_AB(x_a)``, ``x_aba = G_BA(x_ab)``, ``x_aa = G_BA(x_a)``."""
+
+    @functools.cached_property
+    def x_ab(self) -> torch.Tensor:
+        return self.method.G_AB(self.x_a)
+
+    @functools.cached_property
+    def x_ba(self) -> torch.Tensor:
+        return self.method.G_BA(self.x_b)
+
+    @functools.cached_property
+    def x_aba(self) -> torch.Tensor:
+        return self.method.G_BA(self.x_ab)
+
+    @functools.cached_property
+    def x_bab(self) -> torch.Tensor:
+        return self.method.G_AB(self.x_ba)
+
+    @functools.cached_property
+    def x_aa(self) -> torch.Tensor:
+        return self.method.G_BA(self.x_a)
+
+    @functools.cached_property
+    def x_bb(self) -> torch.Tensor:
+        return self.method.G_AB(self.x_b)
+
+
+class CycleGANMethod(Method):
+    """CycleGAN with the official ResNet generator and PatchGAN discriminator."""
+
+    Context = CycleGANContext
+
+    @dataclass
+    class Config:
+        ngf: int = bounded(64, min=1)
+        ndf: int = bounded(64, min=1)
+        n_blocks: int = bounded(9, min=0)
+        n_layers_d: int = bounded(3, min=1)
+        norm: Literal["instance", "batch", "none"] = "instance"
+        init_gain: float = bounded(0.02, min=0.0)
+        translate: Literal["target", "source", "both"] = "target"
+
+    def __init__(self, config=None, channels: int = 3):
+        super().__init__(config, channels)
+        c = self.config
+        self.G_AB = ResnetGenerator(channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.G_BA = ResnetGenerator(channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.D_A = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
+        self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
+        for net in (self.G_AB, self.G_BA, self.D_A, self.D_B):
+            init_weights(net, "normal", c.init_gain)
+
+    def generator_nets(self):
+        return {"G_AB": self.G_AB, "G_BA": self.G_BA}
+
+    def discriminator_nets(self):
+        return {"D_A": self.D_A, "D_B": self.D_B}
+
+    def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:
+        domain = check_domain(domain)
+        which = self.config.translate
+        if which == "both" or (which == "source") == (domain == "A"):
+            return self.G_AB(x) if domain == "A" else self.G_BA(x)
+        return x
+
+    def visuals(self, ctx):
+        return [ctx.x_a, ctx.x_b, ctx.x_ab, ctx.x_ba]

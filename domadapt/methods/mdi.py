@@ -1,0 +1,151 @@
+"""MDI: the multispectral domain invariant model of Han, Hwang, Kim and Choi (ICRA 2020), on CycleGAN.
+
+One invariant model ``M`` (shared by both domains) maps an image to a 1-channel invariant image ``Y = M(X)``; the
+generator of each domain maps an invariant image back to an image of that domain (``G_A``, ``G_B``; the paper's
+notation: ``G_B`` *produces* domain B). The translation of ``X_A`` into B is ``X_AB = G_B(M(X_A))``, and
+``Y_AB = M(X_AB)``. The full objective, Eq. (6), is
+``L_adv + L_cycle + lambda_0 L_domain + lambda_1 L_disc + lambda_2 L_divs`` (lambdas 1, 0.1, 0.1), each term for
+both directions; which terms are used, and their weights, is the recipe's ``losses``.
+
+Both domains go through ``M`` in one batch (``M`` is shared and instance norm is per sample, so the result is the
+same as two calls); each tensor is computed only when a loss in the recipe reads it.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+from ..config import bounded
+from ..nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
+from .base import Context, Method, check_domain
+
+
+@dataclass(eq=False)
+class MDIContext(Context):
+    """Tensors of one MDI step, in the paper's notation (lower case): ``y_a = M(x_a)`` with halfway feature
+    ``f_a``; ``x_ab = G_B(y_a)``; ``y_ab, f_ab = M(x_ab)``; ``x_aba = G_A(y_ab)``; identity ``x_aa = G_A(y_a)``."""
+
+    @functools.cached_property
+    def _real(self) -> tuple[torch.Tensor, ...]:
+        y, f = self.method.M(torch.cat([self.x_a, self.x_b]))
+        n = self.x_a.shape[0]
+        return y[:n], y[n:], f[:n], f[n:]
+
+    @functools.cached_property
+    def _fake(self) -> tuple[torch.Tensor, ...]:
+        y, f = self.method.M(torch.cat([self.x_ab, self.x_ba]))
+        n = self.x_ab.shape[0]
+        return y[:n], y[n:], f[:n], f[n:]
+
+    @functools.cached_property
+    def y_a(self) -> torch.Tensor:
+        return self._real[0]
+
+    @functools.cached_property
+    def y_b(self) -> torch.Tensor:
+        return self._real[1]
+
+    @functools.cached_property
+    def f_a(self) -> torch.Tensor:
+        return self._real[2]
+
+    @functools.cached_property
+    def f_b(self) -> torch.Tensor:
+        return self._real[3]
+
+    @functools.cached_property
+    def x_ab(self) -> torch.Tensor:
+        return self.method.G_B(self.y_a)
+
+    @functools.cached_property
+    def x_ba(self) -> torch.Tensor:
+        return self.method.G_A(self.y_b)
+
+    @functools.cached_property
+    def y_ab(self) -> torch.Tensor:
+        return self._fake[0]
+
+    @functools.cached_property
+    def y_ba(self) -> torch.Tensor:
+        return self._fake[1]
+
+    @functools.cached_property
+    def f_ab(self) -> torch.Tensor:
+        return self._fake[2]
+
+    @functools.cached_property
+    def f_ba(self) -> torch.Tensor:
+        return self._fake[3]
+
+    @functools.cached_property
+    def x_aba(self) -> torch.Tensor:
+        return self.method.G_A(self.y_ab)
+
+    @functools.cached_property
+    def x_bab(self) -> torch.Tensor:
+        return self.method.G_B(self.y_ba)
+
+    @functools.cached_property
+    def x_aa(self) -> torch.Tensor:
+        return self.method.G_A(self.y_a)
+
+    @functools.cached_property
+    def x_bb(self) -> torch.Tensor:
+        return self.method.G_B(self.y_b)
+
+
+class MDIMethod(Method):
+    """CycleGAN generators and discriminators around one shared invariant model ``M``.
+
+    Config:
+        ngf, n_blocks: width and residual blocks of the generators (CycleGAN ``resnet_9blocks``: 64, 9).
+        nef, invariant_blocks: width and residual blocks of ``M`` (released MDII code: 64, 9).
+        ndf, n_layers_d: the 70x70 PatchGAN discriminators (64, 3).
+        invariant_channels: channels of the invariant image (1 in the paper).
+    """
+
+    Context = MDIContext
+
+    @dataclass
+    class Config:
+        ngf: int = bounded(64, min=1)
+        nef: int = bounded(64, min=1)
+        ndf: int = bounded(64, min=1)
+        n_blocks: int = bounded(9, min=0)
+        invariant_blocks: int = bounded(9, min=1)
+        n_layers_d: int = bounded(3, min=1)
+        invariant_channels: int = bounded(1, min=1)
+        norm: Literal["instance", "batch", "none"] = "instance"
+        init_gain: float = bounded(0.02, min=0.0)
+
+    def __init__(self, config=None, channels: int = 3):
+        super().__init__(config, channels)
+        c = self.config
+        self.M = InvariantModel(channels, c.invariant_channels, c.nef, c.invariant_blocks, norm=c.norm)
+        self.G_A = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.G_B = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.D_A = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
+        self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
+        for net in (self.M, self.G_A, self.G_B, self.D_A, self.D_B):
+            init_weights(net, "normal", c.init_gain)
+
+    def generator_nets(self):
+        return {"M": self.M, "G_A": self.G_A, "G_B": self.G_B}
+
+    def discriminator_nets(self):
+        return {"D_A": self.D_A, "D_B": self.D_B}
+
+    def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:
+        check_domain(domain)
+        return self.M(x)[0]
+
+    def encoded_channels(self) -> int:
+        return self.config.invariant_channels
+
+    def visuals(self, ctx):
+        # The paper's Fig. 3: the image of each domain, then the invariant image of each.
+        return [ctx.x_a, ctx.x_b, ctx.y_a, ctx.y_b]

@@ -1,0 +1,19 @@
+"""Network architectures: the CycleGAN generator and discriminator, and the MDI invariant model.
+
+See :mod:`domadapt.nets.cyclegan` (Zhu et al., ICCV 2017) and :mod:`domadapt.nets.invariant` (Han et al.,
+ICRA 2020) for the papers each follows.
+"""
+
+from domadapt.nets.cyclegan import NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights
+from domadapt.nets.invariant import InvariantModel, self_abstraction, whiten
+
+__all__ = [
+    "InvariantModel",
+    "NLayerDiscriminator",
+    "ResnetBlock",
+    "ResnetGenerator",
+    "get_norm_layer",
+    "init_weights",
+    "self_abstraction",
+    "whiten",
+]

@@ -1,0 +1,261 @@
+"""CycleGAN generator and discriminator architectures.
+
+The networks follow the official CycleGAN release layer for layer, so that parameter counts and weight shapes
+match it:
+
+    Jun-Yan Zhu, Taesung Park, Phillip Isola, Alexei A. Efros. "Unpaired Image-to-Image Translation using
+    Cycle-Consistent Adversarial Networks." ICCV 2017. arXiv:1703.10593.
+
+The generator is the residual network of Johnson et al. ("Perceptual Losses for Real-Time Style Transfer and
+Super-Resolution", ECCV 2016) and the discriminator is the 70x70 PatchGAN of Isola et al. ("Image-to-Image
+Translation with Conditional Adversarial Networks", CVPR 2017).
+
+Norms and padding are chosen by name (``"instance"``, ``"batch"``, ``"none"``; ``"reflect"``, ``"replicate"``,
+``"zero"``) so that recipes can set them from plain configuration values.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+import torch
+from torch import nn
+
+NORM_KINDS = ("instance", "batch", "none")
+PADDING_TYPES = ("reflect", "replicate", "zero")
+INIT_TYPES = ("normal", "xavier", "kaiming", "orthogonal")
+
+
+def get_norm_layer(kind: str) -> Callable[[int], nn.Module]:
+    """Return a factory that builds a normalisation layer for a given channel count.
+
+    Args:
+        kind: ``"instance"`` (InstanceNorm2d without affine parameters or running statistics), ``"batch"``
+            (BatchNorm2d with affine parameters and running statistics) or ``"none"`` (identity).
+
+    Returns:
+        A callable taking the number of channels and returning an ``nn.Module``.
+
+    Raises:
+        ValueError: if ``kind`` is not one of the accepted names.
+    """
+    if kind == "instance":
+        return functools.partial(nn.InstanceNorm2d, affine=False, track_running_stats=False)
+    if kind == "batch":
+        return functools.partial(nn.BatchNorm2d, affine=True, track_running_stats=True)
+    if kind == "none":
+        return lambda num_features: nn.Identity()
+    raise ValueError(f"unknown norm {kind!r}; expected one of {', '.join(NORM_KINDS)}")
+
+
+def norm_uses_bias(kind: str) -> bool:
+    """Whether convolutions followed by a norm of this kind should carry a bias.
+
+    The official code sets ``use_bias = norm_layer == InstanceNorm2d``: batch norm's own shift makes a conv bias
+    redundant, while affine-free instance norm does not have one. Without any norm the bias is the only shift left,
+    so it is kept.
+
+    Raises:
+        ValueError: if ``kind`` is not a norm name accepted by :func:`get_norm_layer`.
+    """
+    if kind not in NORM_KINDS:
+        raise ValueError(f"unknown norm {kind!r}; expected one of {', '.join(NORM_KINDS)}")
+    return kind != "batch"
+
+
+def _check_positive(name: str, value: int, minimum: int = 1) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+class ResnetBlock(nn.Module):
+    """A residual block of two 3x3 convolutions: ``x + conv_block(x)``.
+
+    Args:
+        dim: number of input and output channels.
+        padding_type: ``"reflect"``, ``"replicate"`` or ``"zero"``.
+        norm: a norm name accepted by :func:`get_norm_layer`.
+        use_dropout: insert ``Dropout(0.5)`` between the two convolutions.
+        use_bias: give the convolutions a bias; ``None`` applies the official rule (:func:`norm_uses_bias`).
+
+    Raises:
+        ValueError: on an unknown norm or padding type, or a non-positive ``dim``.
+    """
+
+    def __init__(
+        self, dim: int, padding_type: str = "reflect", norm: str = "instance", use_dropout: bool = False,
+        use_bias: bool | None = None,
+    ):
+        super().__init__()
+        _check_positive("dim", dim)
+        norm_layer = get_norm_layer(norm)
+        if use_bias is None:
+            use_bias = norm_uses_bias(norm)
+        self.conv_block = self.build_conv_block(dim, padding_type, norm_layer, use_dropout, use_bias)
+
+    @staticmethod
+    def build_conv_block(
+        dim: int, padding_type: str, norm_layer: Callable[[int], nn.Module], use_dropout: bool, use_bias: bool
+    ) -> nn.Sequential:
+        """Build pad-conv-norm-ReLU-[dropout]-pad-conv-norm as an ``nn.Sequential``."""
+        layers: list[nn.Module] = []
+        for second in (False, True):
+            pad, conv_padding = _padding(padding_type)
+            if pad is not None:
+                layers.append(pad)
+            layers += [nn.Conv2d(dim, dim, kernel_size=3, padding=conv_padding, bias=use_bias), norm_layer(dim)]
+            if not second:
+                layers.append(nn.ReLU(True))
+                if use_dropout:
+                    layers.append(nn.Dropout(0.5))
+        return nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Return ``x + conv_block(x)``."""
+        return x + self.conv_block(x)
+
+
+def _padding(padding_type: str) -> tuple[nn.Module | None, int]:
+    """Return the explicit padding layer (if any) and the conv's own padding for a 3x3 convolution."""
+    if padding_type == "reflect":
+        return nn.ReflectionPad2d(1), 0
+    if padding_type == "replicate":
+        return nn.ReplicationPad2d(1), 0
+    if padding_type == "zero":
+        return None, 1
+    raise ValueError(f"unknown padding_type {padding_type!r}; expected one of {', '.join(PADDING_TYPES)}")
+
+
+class ResnetGenerator(nn.Module):
+    """The CycleGAN ResNet generator: c7s1-ngf, two stride-2 downsamplings, residual blocks, two upsamplings.
+
+    Heights and widths divisible by 4 come back at the input size. The output passes through ``tanh``, so it lies
+    in ``[-1, 1]``, matching images normalised to that range.
+
+    Args:
+        input_nc: channels of the input image.
+        output_nc: channels of the output image.
+        ngf: filters of the first convolution; the bottleneck has ``4 * ngf``.
+        norm: a norm name accepted by :func:`get_norm_layer`.
+        use_dropout: use dropout inside the residual blocks.
+        n_blocks: number of residual blocks (9 for 256x256 images in the paper, 6 for 128x128).
+        padding_type: padding inside the residual blocks: ``"reflect"``, ``"replicate"`` or ``"zero"``.
+
+    Raises:
+        ValueError: on an unknown norm or padding type, or a bad channel or block count.
+    """
+
+    def __init__(
+        self, input_nc: int, output_nc: int, ngf: int = 64, norm: str = "instance", use_dropout: bool = False,
+        n_blocks: int = 9, padding_type: str = "reflect",
+    ):
+        super().__init__()
+        for name, value in (("input_nc", input_nc), ("output_nc", output_nc), ("ngf", ngf)):
+            _check_positive(name, value)
+        _check_positive("n_blocks", n_blocks, minimum=0)
+        norm_layer = get_norm_layer(norm)
+        use_bias = norm_uses_bias(norm)
+        _padding(padding_type)  # fail early even when n_blocks == 0
+
+        layers: list[nn.Module] = [nn.ReflectionPad2d(3), nn.Conv2d(input_nc, ngf, 7, padding=0, bias=use_bias)]
+        layers += [norm_layer(ngf), nn.ReLU(True)]
+        for mult in (1, 2):  # two stride-2 downsamplings: ngf -> 2 ngf -> 4 ngf
+            layers += [nn.Conv2d(ngf * mult, ngf * mult * 2, 3, stride=2, padding=1, bias=use_bias)]
+            layers += [norm_layer(ngf * mult * 2), nn.ReLU(True)]
+        layers += [ResnetBlock(ngf * 4, padding_type, norm, use_dropout, use_bias) for _ in range(n_blocks)]
+        for mult in (4, 2):  # output_padding=1 makes each upsampling exactly undo a downsampling
+            out = ngf * mult // 2
+            layers += [nn.ConvTranspose2d(ngf * mult, out, 3, stride=2, padding=1, output_padding=1, bias=use_bias)]
+            layers += [norm_layer(out), nn.ReLU(True)]
+        layers += [nn.ReflectionPad2d(3), nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0), nn.Tanh()]
+        self.model = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Translate a batch ``(N, input_nc, H, W)`` into ``(N, output_nc, H, W)`` in ``[-1, 1]``."""
+        return self.model(x)
+
+
+class NLayerDiscriminator(nn.Module):
+    """The PatchGAN discriminator; with ``n_layers=3`` each output logit sees a 70x70 input patch.
+
+    The output is a map of raw logits (no sigmoid), so the loss decides between BCE-with-logits and least squares.
+
+    Args:
+        input_nc: channels of the input image.
+        ndf: filters of the first convolution; later ones double up to ``8 * ndf``.
+        n_layers: number of stride-2 convolutions.
+        norm: a norm name accepted by :func:`get_norm_layer`.
+
+    Raises:
+        ValueError: on an unknown norm, or a bad channel or layer count.
+    """
+
+    def __init__(self, input_nc: int, ndf: int = 64, n_layers: int = 3, norm: str = "instance"):
+        super().__init__()
+        _check_positive("input_nc", input_nc)
+        _check_positive("ndf", ndf)
+        _check_positive("n_layers", n_layers, minimum=0)
+        norm_layer = get_norm_layer(norm)
+        use_bias = norm_uses_bias(norm)
+        kw, padw = 4, 1
+
+        # The first layer has no norm, so it keeps its bias whatever the norm kind.
+        layers: list[nn.Module] = [nn.Conv2d(input_nc, ndf, kw, stride=2, padding=padw), nn.LeakyReLU(0.2, True)]
+        nf_mult = 1
+        for n in range(1, n_layers):
+            nf_mult_prev, nf_mult = nf_mult, min(2**n, 8)
+            layers += [nn.Conv2d(ndf * nf_mult_prev, ndf * nf_mult, kw, stride=2, padding=padw, bias=use_bias)]
+            layers += [norm_layer(ndf * nf_mult), nn.LeakyReLU(0.2, True)]
+        nf_mult_prev, nf_mult = nf_mult, min(2**n_layers, 8)
+        # The last two convs have stride 1, widening the receptive field to 70x70 without shrinking the map more.
+        layers += [nn.Conv2d(ndf * nf_mult_prev, ndf * nf_mult, kw, stride=1, padding=padw, bias=use_bias)]
+        layers += [norm_layer(ndf * nf_mult), nn.LeakyReLU(0.2, True)]
+        layers += [nn.Conv2d(ndf * nf_mult, 1, kw, stride=1, padding=padw)]
+        self.model = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Return the patch logit map ``(N, 1, H', W')`` for a batch ``(N, input_nc, H, W)``."""
+        return self.model(x)
+
+
+def init_weights(net: nn.Module, init_type: str = "normal", gain: float = 0.02) -> nn.Module:
+    """Initialise a network in place the way the official CycleGAN code does.
+
+    Convolution (including transposed) and linear weights are drawn by ``init_type`` and their biases set to 0;
+    BatchNorm2d weights are drawn from N(1, gain) and their biases set to 0. Other modules keep their defaults.
+
+    Args:
+        net: the network to initialise.
+        init_type: ``"normal"`` (N(0, gain)), ``"xavier"`` (Xavier normal with ``gain``), ``"kaiming"`` (Kaiming
+            normal, fan-in, ``a=0``; ``gain`` is unused) or ``"orthogonal"`` (with ``gain``).
+        gain: standard deviation for ``"normal"``, scaling factor for ``"xavier"`` and ``"orthogonal"``.
+
+    Returns:
+        ``net``, for chaining.
+
+    Raises:
+        ValueError: if ``init_type`` is unknown.
+    """
+    if init_type not in INIT_TYPES:
+        raise ValueError(f"unknown init_type {init_type!r}; expected one of {', '.join(INIT_TYPES)}")
+
+    def init_module(m: nn.Module) -> None:
+        if isinstance(m, (nn.modules.conv._ConvNd, nn.Linear)):
+            if init_type == "normal":
+                nn.init.normal_(m.weight, 0.0, gain)
+            elif init_type == "xavier":
+                nn.init.xavier_normal_(m.weight, gain=gain)
+            elif init_type == "kaiming":
+                nn.init.kaiming_normal_(m.weight, a=0, mode="fan_in")
+            else:
+                nn.init.orthogonal_(m.weight, gain=gain)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+        elif isinstance(m, nn.BatchNorm2d) and m.affine:
+            # BatchNorm's weight is a scale, not a filter, so it is centred on 1 rather than 0.
+            nn.init.normal_(m.weight, 1.0, gain)
+            nn.init.zeros_(m.bias)
+
+    net.apply(init_module)
+    return net

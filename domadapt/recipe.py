@@ -1,0 +1,271 @@
+"""Recipes: one YAML file that names a data source per domain, a method, its constraint losses and a task.
+
+A recipe is read with ``yaml.safe_load``, dotted overrides (``train.epochs=2``) are applied to the plain data, and
+the result is built into typed objects. Every plugin a recipe names is resolved through the registry and its own
+options are built into that plugin's ``Config`` dataclass, so a typo anywhere is reported with its key path before
+any data is loaded or any net is built. A loss that needs a tensor the method does not produce is rejected here too.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from . import registry
+from .config import bounded, build, to_dict
+from .errors import PluginError, RecipeError
+
+__all__ = ["Recipe", "PluginSpec", "LossSpec", "DataConfig", "TrainConfig", "load_recipe", "parse_recipe",
+           "apply_overrides", "dump_recipe"]
+
+
+@dataclass
+class DataConfig:
+    """Where the two domains come from and how training images are prepared.
+
+    ``source`` is domain A (labelled for the task), ``target`` is domain B. Training images are resized to
+    ``load_size``, randomly cropped to ``image_size`` and (if ``flip``) randomly flipped, as in CycleGAN's
+    ``resize_and_crop`` preprocessing; evaluation images are resized to ``image_size``.
+    """
+
+    source: dict[str, Any]
+    target: dict[str, Any]
+    image_size: int = bounded(128, min=8)
+    load_size: int | None = None
+    flip: bool = True
+    channels: int = bounded(3, min=1, max=4)
+
+    def check(self) -> None:
+        if self.load_size is not None and self.load_size < self.image_size:
+            raise ValueError(f"load_size {self.load_size} is smaller than image_size {self.image_size}")
+
+
+@dataclass
+class TrainConfig:
+    """The invariance learner's optimisation, after CycleGAN: Adam(2e-4, 0.5), constant then linear decay."""
+
+    epochs: int = bounded(200, min=0, doc="total epochs (constant + decay)")
+    decay_epochs: int = bounded(100, min=0, doc="the last epochs over which the learning rate decays linearly")
+    steps_per_epoch: int | None = bounded(None, min=1, doc="steps in one epoch; default max(|A|, |B|) / batch")
+    batch_size: int = bounded(1, min=1)
+    lr: float = bounded(2e-4, min=0.0, min_exclusive=True)
+    beta1: float = bounded(0.5, min=0.0, max=1.0)
+    beta2: float = bounded(0.999, min=0.0, max=1.0)
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    precision: Literal["fp32", "bf16", "fp16", "auto"] = "fp32"
+    channels_last: bool = False
+    checkpoint_every: int = bounded(500, min=1)
+    sample_every: int = bounded(500, min=0)
+    log_every: int = bounded(25, min=1)
+    num_workers: int = bounded(0, min=0)
+    threads: int | None = bounded(None, min=1)
+
+    def check(self) -> None:
+        if self.decay_epochs > self.epochs:
+            raise ValueError(f"decay_epochs {self.decay_epochs} is larger than epochs {self.epochs}")
+
+
+@dataclass
+class PluginSpec:
+    """A resolved plugin: its registered name, the class the registry gave, and its built ``Config``."""
+
+    name: str
+    cls: Any = field(repr=False)
+    config: Any
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **(to_dict(self.config) or {})}
+
+
+@dataclass
+class LossSpec(PluginSpec):
+    """A resolved constraint loss with its weight in the objective."""
+
+    weight: float = 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"weight": self.weight, **(to_dict(self.config) or {})}
+
+
+@dataclass
+class Recipe:
+    """A validated recipe. Build one with :func:`load_recipe` or :func:`parse_recipe`."""
+
+    name: str
+    seed: int
+    data: DataConfig
+    source: PluginSpec
+    target: PluginSpec
+    method: PluginSpec
+    losses: list[LossSpec]
+    train: TrainConfig
+    task: PluginSpec | None
+    origin: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        data = to_dict(self.data)
+        data["source"] = self.source.to_dict()
+        data["target"] = self.target.to_dict()
+        return {
+            "name": self.name,
+            "seed": self.seed,
+            "data": data,
+            "method": self.method.to_dict(),
+            "losses": {spec.name: spec.to_dict() for spec in self.losses},
+            "train": to_dict(self.train),
+            "task": self.task.to_dict() if self.task else None,
+        }
+
+
+@dataclass
+class _RecipeFile:
+    name: str = "recipe"
+    seed: int = 0
+    data: dict[str, Any] = field(default_factory=dict)
+    method: dict[str, Any] = field(default_factory=lambda: {"name": "mdi"})
+    losses: dict[str, Any] = field(default_factory=dict)
+    train: dict[str, Any] = field(default_factory=dict)
+    task: dict[str, Any] | None = None
+
+
+def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type = PluginSpec, **extra: Any):
+    if not isinstance(spec, dict):
+        raise RecipeError(f"expected a mapping with a 'name' key, got {spec!r}", path, source)
+    params = dict(spec)
+    name = params.pop("name", None) if spec_cls is PluginSpec else extra.pop("name")
+    if not isinstance(name, str):
+        raise RecipeError(f"missing plugin name (a string under 'name'), got {name!r}", f"{path}.name", source)
+    try:
+        cls = registry.load(kind, name)
+    except PluginError as exc:
+        raise RecipeError(str(exc), f"{path}.name" if spec_cls is PluginSpec else path, source) from None
+    config_cls = getattr(cls, "Config", None)
+    if config_cls is None:
+        if params:
+            raise RecipeError(f"{kind[:-1]} {name!r} takes no options, got {sorted(params)}", path, source)
+        config = None
+    else:
+        config = build(config_cls, params, path, source)
+    return spec_cls(name=name, cls=cls, config=config, **extra)
+
+
+def parse_recipe(data: Any, source: str | None = None) -> Recipe:
+    """Validate plain recipe data (as from ``yaml.safe_load``) and resolve every plugin it names.
+
+    Raises:
+        RecipeError: naming the key path of the first problem found.
+    """
+    raw = build(_RecipeFile, data, "", source)
+    data_raw = dict(raw.data)
+    for key in ("source", "target"):
+        if key not in data_raw:
+            raise RecipeError("missing required key", f"data.{key}", source)
+    src = _resolve("datasets", data_raw["source"], "data.source", source)
+    tgt = _resolve("datasets", data_raw["target"], "data.target", source)
+    data_cfg = build(DataConfig, data_raw, "data", source)
+    method = _resolve("methods", raw.method, "method", source)
+    losses = []
+    for loss_name, params in raw.losses.items():
+        path = f"losses.{loss_name}"
+        params = {} if params is None else params
+        if not isinstance(params, dict):
+            raise RecipeError(f"expected a mapping of loss options, got {params!r}", path, source)
+        params = dict(params)
+        weight = params.pop("weight", 1.0)
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or weight < 0:
+            raise RecipeError(f"expected a non-negative number, got {weight!r}", f"{path}.weight", source)
+        losses.append(_resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name,
+                               weight=float(weight)))
+    produces = set(method.cls.produces())
+    for spec in losses:
+        missing = [t for t in spec.cls.needs if t not in produces]
+        if missing:
+            raise RecipeError(
+                f"loss {spec.name!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
+                f"(it produces: {', '.join(sorted(produces)) or 'nothing'})", f"losses.{spec.name}", source)
+    if losses and not getattr(method.cls, "trainable", True):
+        raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
+                          f"remove {', '.join(s.name for s in losses)}", "losses", source)
+    task = _resolve("tasks", raw.task, "task", source) if raw.task is not None else None
+    train = build(TrainConfig, raw.train, "train", source)
+    return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, source=src, target=tgt, method=method,
+                  losses=losses, train=train, task=task, origin=source or "")
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "--set") -> dict[str, Any]:
+    """Apply ``key.path=value`` overrides (values parsed as YAML) to a copy of plain recipe data.
+
+    Raises:
+        RecipeError: when an override is not of the form ``key=value`` or walks through a non-mapping.
+    """
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise RecipeError(f"override {item!r} is not of the form key.path=value", "", source)
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if not all(parts):
+            raise RecipeError(f"override {item!r} has an empty key", "", source)
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, dict):
+                raise RecipeError(f"cannot set {key!r}: {'.'.join(parts[:i + 1])} is {child!r}, not a mapping",
+                                  key, source)
+            node = child
+        node[parts[-1]] = _parse_value(text)
+    return data
+
+
+def read_recipe_file(path: str | Path) -> dict[str, Any]:
+    """Read a recipe file into plain data.
+
+    Raises:
+        RecipeError: when the file is missing, not YAML, or not a mapping.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise RecipeError(f"cannot read recipe: {exc.strerror or exc}", "", str(path)) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise RecipeError(f"not valid YAML{where}: {getattr(exc, 'problem', exc)}", "", str(path)) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise RecipeError(f"a recipe must be a mapping, got {type(data).__name__}", "", str(path))
+    return data
+
+
+def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
+    """Read, override and validate a recipe file."""
+    data = apply_overrides(read_recipe_file(path), overrides or [])
+    return parse_recipe(data, source=str(path))
+
+
+def dump_recipe(recipe: Recipe) -> str:
+    """The resolved recipe as YAML: every default filled in, loadable again with :func:`load_recipe`."""
+    return yaml.safe_dump(recipe.to_dict(), sort_keys=False)
+
+
+def replace_train(recipe: Recipe, **changes: Any) -> Recipe:
+    """A copy of ``recipe`` with some training options changed (used by tests and benchmarks)."""
+    return dataclasses.replace(recipe, train=dataclasses.replace(recipe.train, **changes))

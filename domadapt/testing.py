@@ -1,0 +1,84 @@
+"""A testing kit: a generated two-domain data source and tiny recipes, for tests and quick experiments.
+
+``synthetic_shapes`` is generated data and is named as such: each image is a bright square or disc at a random
+place (label 0 = square, 1 = disc). Domain ``A`` draws it light on dark; domain ``B`` draws the same kind of scene
+inverted and blurred, a crude stand-in for a second sensing modality. It is not a real dataset.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+import torch.nn.functional as F
+
+from .config import bounded
+from .data.base import DataSource, TensorImages, check_split
+
+__all__ = ["SyntheticShapes", "tiny_recipe_data"]
+
+
+class SyntheticShapes(DataSource):
+    """Generated squares and discs; domain ``B`` is inverted and blurred (a synthetic stand-in, not real data)."""
+
+    description = "generated squares and discs (synthetic; domain B inverted and blurred)"
+    num_classes = 2
+    class_names = ("square", "disc")
+
+    @dataclass
+    class Config:
+        domain: Literal["A", "B"] = "A"
+        size: int = bounded(16, min=8)
+        count: int = bounded(32, min=1)
+        channels: int = bounded(1, min=1, max=3)
+        seed: int = 0
+
+    def load(self, split: str) -> TensorImages:
+        check_split(split, "synthetic_shapes")
+        c = self.config
+        g = torch.Generator().manual_seed(c.seed * 7919 + (0 if split == "train" else 1) + (0 if c.domain == "A"
+                                                                                          else 104729))
+        n, s = c.count, c.size
+        labels = torch.randint(0, 2, (n,), generator=g)
+        yy, xx = torch.meshgrid(torch.arange(s), torch.arange(s), indexing="ij")
+        images = torch.zeros(n, 1, s, s)
+        for i in range(n):
+            r = int(torch.randint(s // 6, s // 3 + 1, (), generator=g))
+            cy, cx = (int(v) for v in torch.randint(r, s - r, (2,), generator=g))
+            if labels[i] == 0:
+                mask = ((yy - cy).abs() <= r) & ((xx - cx).abs() <= r)
+            else:
+                mask = (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
+            images[i, 0] = mask.float() * (0.7 + 0.3 * torch.rand((), generator=g))
+        images = images + 0.05 * torch.rand(images.shape, generator=g)
+        if c.domain == "B":
+            kernel = torch.ones(1, 1, 3, 3) / 9
+            images = 1.0 - F.conv2d(images, kernel, padding=1)
+        images = images.clamp(0, 1).expand(-1, c.channels, -1, -1).contiguous()
+        return TensorImages(images, labels)
+
+
+_TINY = {
+    "name": "tiny",
+    "seed": 0,
+    "data": {
+        "source": {"name": "synthetic_shapes", "domain": "A", "size": 16, "count": 12},
+        "target": {"name": "synthetic_shapes", "domain": "B", "size": 16, "count": 12},
+        "image_size": 16, "load_size": 18, "flip": True, "channels": 1,
+    },
+    "method": {"name": "mdi", "ngf": 4, "nef": 4, "ndf": 4, "n_blocks": 1, "invariant_blocks": 2, "n_layers_d": 2},
+    "losses": {"adversarial": {"weight": 1.0}, "cycle": {"weight": 10.0}, "domain": {"weight": 1.0},
+               "ssim_disc": {"weight": 0.1}, "triplet_divs": {"weight": 0.1}},
+    "train": {"epochs": 2, "decay_epochs": 1, "batch_size": 2, "device": "cpu", "checkpoint_every": 2,
+              "sample_every": 3, "log_every": 1},
+}
+
+
+def tiny_recipe_data(**sections: Any) -> dict[str, Any]:
+    """Plain data of a tiny MDI recipe on ``synthetic_shapes`` (tiny nets, 16x16 images, 2 epochs of 6 steps);
+    keyword arguments replace whole top-level sections."""
+    data = copy.deepcopy(_TINY)
+    data.update(copy.deepcopy(sections))
+    return data

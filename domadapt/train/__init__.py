@@ -1,0 +1,1 @@
+"""The training engine: image pool, schedules, checkpoints, the trainer."""

@@ -1,0 +1,90 @@
+"""Devices and numeric precision: where to run, and which autocast to run under.
+
+``precision: bf16`` uses bfloat16 autocast on either device (on CPU it pays off where the processor has AMX or
+AVX-512 BF16 — about 4x the fp32 convolution rate on such machines); ``fp16`` is CUDA automatic mixed precision
+with loss scaling; ``auto`` picks bf16 where the hardware supports it natively (CUDA: fp16 otherwise; CPU: fp32
+otherwise).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ..errors import RecipeError
+
+__all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16"]
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_has_native_bf16() -> bool:
+    """True where the CPU computes bf16 in hardware (AMX-BF16 or AVX-512 BF16)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        flags = ""
+    if flags:
+        return " amx_bf16" in flags or " avx512_bf16" in flags
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except Exception:
+        return False
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU.
+
+    Raises:
+        RecipeError: when ``cuda`` is asked for and none is available.
+    """
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise RecipeError("'cuda' was asked for but no CUDA device is available; use 'cpu' or 'auto'",
+                              "train.device")
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+@dataclass(frozen=True)
+class Precision:
+    """The resolved precision of a run: ``dtype`` is None for fp32."""
+
+    name: str
+    device_type: str
+    dtype: torch.dtype | None
+
+    @property
+    def uses_scaler(self) -> bool:
+        return self.dtype == torch.float16
+
+    def autocast(self):
+        if self.dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device_type, dtype=self.dtype)
+
+
+def resolve_precision(name: str, device: torch.device) -> Precision:
+    """Turn the recipe's ``train.precision`` into a :class:`Precision` for ``device``.
+
+    Raises:
+        RecipeError: for fp16 on CPU.
+    """
+    kind = device.type
+    if name == "auto":
+        if kind == "cuda":
+            name = "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+        else:
+            name = "bf16" if cpu_has_native_bf16() else "fp32"
+    if name == "fp32":
+        return Precision("fp32", kind, None)
+    if name == "bf16":
+        return Precision("bf16", kind, torch.bfloat16)
+    if kind != "cuda":
+        raise RecipeError("fp16 mixed precision needs CUDA; on CPU use 'bf16' or 'fp32'", "train.precision")
+    return Precision("fp16", kind, torch.float16)

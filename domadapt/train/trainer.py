@@ -1,0 +1,360 @@
+"""The trainer: fits a method's nets on unpaired images of two domains.
+
+The loop is CycleGAN's: per step, one generator update on the weighted sum of the recipe's constraint losses
+(discriminators frozen), then one discriminator update on their adversarial terms with fakes from the image pool;
+Adam(lr, beta1 0.5); the learning rate is constant for ``epochs - decay_epochs`` epochs, then decays linearly
+(the official ``linear`` policy). The trainer owns devices, precision, data-parallel processes, checkpoints,
+logging and the progress display; the method and its losses own the maths.
+
+Data parallel: under ``torchrun`` (``WORLD_SIZE > 1``) each process trains on its own share of every epoch's pairs,
+the generator and discriminator steps are wrapped in ``DistributedDataParallel`` (gloo on CPU, NCCL on CUDA) and
+only rank 0 writes files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, Subset
+
+from ..data.unaligned import UnalignedPairs
+from ..errors import CheckpointError, TrainingError
+from ..recipe import Recipe, dump_recipe
+from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .precision import Precision, resolve_device, resolve_precision
+from .progress import TrainProgress
+from .visuals import save_grid
+
+__all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep", "StepResult"]
+
+
+def build_method(recipe: Recipe) -> nn.Module:
+    """The recipe's method with freshly initialised nets (seeded by the recipe's seed)."""
+    torch.manual_seed(recipe.seed)
+    return recipe.method.cls(recipe.method.config, channels=recipe.data.channels)
+
+
+@dataclass
+class StepResult:
+    total: torch.Tensor
+    terms: dict[str, torch.Tensor] = field(default_factory=dict)
+    ctx: Any = None
+
+
+class GeneratorStep(nn.Module):
+    """Forward of the generator update: the context, every loss term, their weighted sum.
+
+    Holds the method's generator nets as its submodules (so DDP reduces exactly their gradients); the
+    discriminators are reached through the context and are frozen during this step.
+    """
+
+    def __init__(self, method: nn.Module, losses: list[tuple[str, float, nn.Module]]):
+        super().__init__()
+        self.nets = nn.ModuleDict(method.generator_nets())
+        self._method = [method]  # a list, so the method is not registered as a submodule
+        self.losses = losses
+
+    def forward(self, x_a: torch.Tensor, x_b: torch.Tensor):
+        ctx = self._method[0].context(x_a, x_b)
+        total = x_a.new_zeros((), dtype=torch.float32)
+        terms: dict[str, torch.Tensor] = {}
+        for name, weight, loss in self.losses:
+            for direction, value in loss(ctx).items():
+                terms[f"{name}_{direction}"] = value.detach()
+                if weight:
+                    total = total + weight * value.float()
+        return total, terms, ctx
+
+
+class DiscriminatorStep(nn.Module):
+    """Forward of the discriminator update: the adversarial losses' discriminator terms."""
+
+    def __init__(self, method: nn.Module, losses: list[tuple[str, float, nn.Module]]):
+        super().__init__()
+        self.nets = nn.ModuleDict(method.discriminator_nets())
+        self.losses = [(n, w, l) for n, w, l in losses if l.uses_discriminators]
+
+    def forward(self, ctx):
+        total = ctx.x_a.new_zeros((), dtype=torch.float32)
+        terms: dict[str, torch.Tensor] = {}
+        for name, weight, loss in self.losses:
+            for key, value in loss.discriminator_loss(ctx).items():
+                terms[key] = value.detach()
+                total = total + value.float()
+        return total, terms
+
+
+def _set_requires_grad(nets: nn.Module, flag: bool) -> None:
+    for p in nets.parameters():
+        p.requires_grad_(flag)
+
+
+class Trainer:
+    """Fits ``recipe``'s method, writing checkpoints, metrics and image grids under ``run_dir``.
+
+    Args:
+        recipe: a validated recipe.
+        run_dir: the run directory (created by the caller; the CLI refuses to reuse one silently).
+        resume: continue from ``run_dir/checkpoints/last.pt``.
+        show_progress: draw a rich progress bar (rank 0 only).
+    """
+
+    def __init__(self, recipe: Recipe, run_dir: str | Path, resume: bool = False, show_progress: bool = True,
+                 console: Any = None):
+        self.recipe = recipe
+        self.run_dir = Path(run_dir)
+        self.resume = resume
+        self.show_progress = show_progress
+        self.console = console
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        cfg = recipe.train
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.device = resolve_device(cfg.device, self.local_rank)
+        self.precision: Precision = resolve_precision(cfg.precision, self.device)
+        self.checkpoint_path = self.run_dir / "checkpoints" / "last.pt"
+
+    # ----------------------------------------------------------------------------------------------- set-up
+    def _init_distributed(self) -> None:
+        if self.world > 1 and not dist.is_initialized():
+            backend = "nccl" if self.device.type == "cuda" else "gloo"
+            if self.device.type == "cuda":
+                torch.cuda.set_device(self.device)
+            dist.init_process_group(backend=backend)
+
+    def _data(self) -> UnalignedPairs:
+        r = self.recipe
+        domain_a = r.source.cls(r.source.config).load("train")
+        domain_b = r.target.cls(r.target.config).load("train")
+        cfg = r.train
+        per_step = cfg.batch_size * self.world
+        length = cfg.steps_per_epoch * per_step if cfg.steps_per_epoch else None
+        pairs = UnalignedPairs(domain_a, domain_b, r.data.image_size, r.data.load_size, r.data.flip,
+                               r.data.channels, r.seed, length)
+        # Whole steps only: every process takes the same number of batches.
+        self.steps_per_epoch = max(1, len(pairs) // per_step)
+        return pairs
+
+    def _loader(self, pairs: UnalignedPairs, epoch: int, start_step: int) -> DataLoader:
+        pairs.set_epoch(epoch)
+        cfg = self.recipe.train
+        per_step = cfg.batch_size * self.world
+        positions = [p for p in range(start_step * per_step, self.steps_per_epoch * per_step)
+                     if p % self.world == self.rank]
+        return DataLoader(Subset(pairs, positions), batch_size=cfg.batch_size, shuffle=False,
+                          num_workers=cfg.num_workers, drop_last=True,
+                          pin_memory=self.device.type == "cuda")
+
+    def _lr_factor(self, epoch: int) -> float:
+        cfg = self.recipe.train
+        constant = cfg.epochs - cfg.decay_epochs
+        # CycleGAN's "linear" policy: 1 - max(0, e + 1 - n_epochs) / (n_epochs_decay + 1), e counted from 0.
+        return 1.0 - max(0, epoch + 1 - constant) / float(cfg.decay_epochs + 1)
+
+    # ------------------------------------------------------------------------------------------ the loop
+    def fit(self) -> nn.Module:
+        """Train, and return the method (on this trainer's device, in eval mode).
+
+        Raises:
+            TrainingError: when a loss becomes NaN or infinite (the last good checkpoint is kept).
+            CheckpointError: when ``resume`` is set and the checkpoint is missing or does not match.
+        """
+        self._init_distributed()
+        r, cfg = self.recipe, self.recipe.train
+        method = build_method(r).to(self.device)
+        if cfg.channels_last:
+            method = method.to(memory_format=torch.channels_last)
+        losses = [(spec.name, spec.weight, spec.cls(spec.config)) for spec in r.losses]
+        for i, (_, _, loss) in enumerate(losses):
+            for j, pool in enumerate(getattr(loss, "pools", {}).values()):
+                pool.generator.manual_seed(r.seed * 1000 + i * 10 + j + self.rank * 100_003)
+        gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
+        self.method = method
+        if not method.trainable or cfg.epochs == 0:
+            return method.eval()
+        pairs = self._data()
+        g_params = list(gen_step.parameters())
+        d_params = list(disc_step.parameters())
+        betas = (cfg.beta1, cfg.beta2)
+        opt_g = torch.optim.Adam(g_params, lr=cfg.lr, betas=betas)
+        opt_d = torch.optim.Adam(d_params, lr=cfg.lr, betas=betas) if d_params and disc_step.losses else None
+        sched_g = torch.optim.lr_scheduler.LambdaLR(opt_g, self._lr_factor)
+        sched_d = torch.optim.lr_scheduler.LambdaLR(opt_d, self._lr_factor) if opt_d else None
+        scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
+        scaler_d = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
+        step = 0
+        if self.resume:
+            step = self._restore(method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
+        run_g, run_d = gen_step, disc_step
+        if self.world > 1:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            run_g = nn.parallel.DistributedDataParallel(gen_step, device_ids=ids, broadcast_buffers=False)
+            if opt_d:
+                run_d = nn.parallel.DistributedDataParallel(disc_step, device_ids=ids, broadcast_buffers=False)
+        total_steps = cfg.epochs * self.steps_per_epoch
+        writer = self.rank == 0
+        if writer:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            (self.run_dir / "recipe.yaml").write_text(dump_recipe(r))
+        self._state = (method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
+        progress = TrainProgress(total_steps, step, enabled=self.show_progress and writer, console=self.console)
+        log_sums: dict[str, float] = {}
+        log_count, t_log = 0, time.perf_counter()
+        method.train()
+        with progress:
+            while step < total_steps:
+                epoch, in_epoch = divmod(step, self.steps_per_epoch)
+                for x_a, x_b in self._loader(pairs, epoch, in_epoch):
+                    x_a, x_b = self._to_device(x_a), self._to_device(x_b)
+                    # Generator update, discriminators frozen.
+                    if opt_d:
+                        _set_requires_grad(disc_step, False)
+                    with self.precision.autocast():
+                        total, terms, ctx = run_g(x_a, x_b)
+                    value = float(total.detach())
+                    if not math.isfinite(value):
+                        self._diverged(step, value, terms)
+                    opt_g.zero_grad(set_to_none=True)
+                    scaler_g.scale(total).backward()
+                    scaler_g.step(opt_g)
+                    scaler_g.update()
+                    if opt_d:
+                        _set_requires_grad(disc_step, True)
+                        with self.precision.autocast():
+                            d_total, d_terms = run_d(ctx)
+                        d_value = float(d_total.detach())
+                        if not math.isfinite(d_value):
+                            self._diverged(step, d_value, d_terms)
+                        opt_d.zero_grad(set_to_none=True)
+                        scaler_d.scale(d_total).backward()
+                        scaler_d.step(opt_d)
+                        scaler_d.update()
+                        terms = {**terms, **d_terms}
+                    step += 1
+                    for k, v in terms.items():
+                        log_sums[k] = log_sums.get(k, 0.0) + float(v)
+                    log_sums["G_total"] = log_sums.get("G_total", 0.0) + value
+                    log_count += 1
+                    if writer and cfg.sample_every and step % cfg.sample_every == 0:
+                        self._save_visuals(method, ctx, step)
+                    if step % cfg.log_every == 0 or step == total_steps:
+                        elapsed = time.perf_counter() - t_log
+                        record = {"step": step, "epoch": epoch + 1, "lr": opt_g.param_groups[0]["lr"],
+                                  **{k: v / log_count for k, v in log_sums.items()},
+                                  "pairs_per_s": log_count * cfg.batch_size * self.world / max(elapsed, 1e-9)}
+                        if writer:
+                            with open(self.run_dir / "metrics.jsonl", "a") as fh:
+                                fh.write(json.dumps(record) + "\n")
+                        progress.update(step, record)
+                        log_sums, log_count, t_log = {}, 0, time.perf_counter()
+                    else:
+                        progress.update(step)
+                    end_of_epoch = step % self.steps_per_epoch == 0
+                    if end_of_epoch:
+                        sched_g.step()
+                        if sched_d:
+                            sched_d.step()
+                    if step % cfg.checkpoint_every == 0 or end_of_epoch:
+                        self.save(step, finished=step == total_steps)
+                    if end_of_epoch:
+                        break
+        if self.world > 1:
+            dist.barrier()
+        return method.eval()
+
+    def _to_device(self, x: torch.Tensor) -> torch.Tensor:
+        x = x.to(self.device, non_blocking=True)
+        if self.recipe.train.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return x
+
+    def _diverged(self, step: int, value: float, terms: dict[str, torch.Tensor]) -> None:
+        bad = [k for k, v in terms.items() if not math.isfinite(float(v))]
+        kept = f"the last good checkpoint is {self.checkpoint_path}" if self.checkpoint_path.exists() \
+            else "no checkpoint had been written yet"
+        raise TrainingError(f"training stopped at step {step + 1}: the loss became {value} "
+                            f"(non-finite terms: {', '.join(bad) or 'the total'}); {kept}. "
+                            f"Try a lower train.lr or train.precision=fp32.")
+
+    # ------------------------------------------------------------------------------------- checkpoints
+    def save(self, step: int, finished: bool = False) -> None:
+        if self.rank != 0:
+            return
+        method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d = self._state
+        state = {
+            "step": step,
+            "steps_per_epoch": self.steps_per_epoch,
+            "finished": finished,
+            "method_name": self.recipe.method.name,
+            "method": {k: v.detach().cpu() for k, v in method.state_dict().items()},
+            "opt_g": opt_g.state_dict(),
+            "opt_d": opt_d.state_dict() if opt_d else {},
+            "sched_g": sched_g.state_dict(),
+            "sched_d": sched_d.state_dict() if sched_d else {},
+            "scaler_g": scaler_g.state_dict(),
+            "scaler_d": scaler_d.state_dict(),
+            "losses": {name: loss.extra_state_dict() for name, _, loss in losses},
+            "rng": rng_state(),
+        }
+        save_checkpoint(self.checkpoint_path, state)
+
+    def _restore(self, method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d) -> int:
+        state = load_checkpoint(self.checkpoint_path, map_location="cpu")
+        if state.get("method_name") != self.recipe.method.name:
+            raise CheckpointError(f"{self.checkpoint_path} was written by method {state.get('method_name')!r}, "
+                                  f"not {self.recipe.method.name!r}")
+        if state.get("steps_per_epoch") != self.steps_per_epoch:
+            raise CheckpointError(f"{self.checkpoint_path} has {state.get('steps_per_epoch')} steps per epoch but "
+                                  f"this recipe gives {self.steps_per_epoch}; resume with the run's own recipe")
+        try:
+            method.load_state_dict(state["method"])
+        except RuntimeError as exc:
+            raise CheckpointError(f"{self.checkpoint_path} does not fit this recipe's nets: "
+                                  f"{str(exc).splitlines()[0]}") from None
+        opt_g.load_state_dict(state["opt_g"])
+        if opt_d:
+            opt_d.load_state_dict(state["opt_d"])
+        sched_g.load_state_dict(state["sched_g"])
+        if sched_d:
+            sched_d.load_state_dict(state["sched_d"])
+        scaler_g.load_state_dict(state["scaler_g"])
+        scaler_d.load_state_dict(state["scaler_d"])
+        for name, _, loss in losses:
+            if state["losses"].get(name):
+                loss.load_extra_state_dict(state["losses"][name])
+        set_rng_state(state["rng"])
+        return int(state["step"])
+
+    def _save_visuals(self, method: nn.Module, ctx: Any, step: int) -> None:
+        with torch.no_grad():
+            rows = [t.detach().float().cpu() for t in method.visuals(ctx)]
+        save_grid(rows, self.run_dir / "samples" / f"step_{step:07d}.png")
+
+
+def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str = "cpu") -> nn.Module:
+    """The trained method of a run directory, from its last checkpoint, in eval mode.
+
+    Raises:
+        CheckpointError: when the run has no checkpoint or it does not fit the recipe's nets.
+    """
+    method = build_method(recipe)
+    if not method.trainable:
+        return method.to(device).eval()
+    path = Path(run_dir) / "checkpoints" / "last.pt"
+    state = load_checkpoint(path, map_location="cpu")
+    try:
+        method.load_state_dict(state["method"])
+    except RuntimeError as exc:
+        raise CheckpointError(f"{path} does not fit this recipe's nets: {str(exc).splitlines()[0]}") from None
+    return method.to(device).eval()

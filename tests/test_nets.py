@@ -1,0 +1,263 @@
+"""Tests of domadapt.nets: parameter counts against the official releases, shapes, norms, init, and dtypes."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+from torch import nn
+
+from domadapt.nets import (
+    InvariantModel, NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights,
+    self_abstraction, whiten,
+)
+
+
+def n_params(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def conv_params(c_in: int, c_out: int, k: int, bias: bool = True) -> int:
+    return c_in * c_out * k * k + (c_out if bias else 0)
+
+
+def resblock_params(d: int) -> int:
+    # Two 3x3 convs d->d with bias; instance norm without affine adds nothing.
+    return 2 * (9 * d * d + d)
+
+
+@pytest.fixture(autouse=True)
+def _seed():
+    torch.manual_seed(0)
+
+
+# --- parameter counts -------------------------------------------------------------------------------------------
+
+
+def test_generator_9_blocks_matches_official_count():
+    assert n_params(ResnetGenerator(3, 3, 64, n_blocks=9, norm="instance")) == 11_378_179
+
+
+def test_generator_6_blocks_matches_formula():
+    ngf = 64
+    expected = (
+        conv_params(3, ngf, 7)
+        + conv_params(ngf, 2 * ngf, 3)
+        + conv_params(2 * ngf, 4 * ngf, 3)
+        + 6 * resblock_params(4 * ngf)
+        + conv_params(4 * ngf, 2 * ngf, 3)  # ConvTranspose2d weights have the same count
+        + conv_params(2 * ngf, ngf, 3)
+        + conv_params(ngf, 3, 7)
+    )
+    assert n_params(ResnetGenerator(3, 3, ngf, n_blocks=6)) == expected
+    # Cross-check the formula against the official 9-block figure.
+    assert expected + 3 * resblock_params(4 * ngf) == 11_378_179
+
+
+def test_discriminator_matches_official_count():
+    assert n_params(NLayerDiscriminator(3, 64, 3, norm="instance")) == 2_764_737
+
+
+def test_invariant_model_count():
+    assert n_params(InvariantModel(3, 1, 64, 9)) == 677_313
+
+
+def test_invariant_model_one_channel_input_count():
+    expected = 677_313 - conv_params(3, 64, 7) + conv_params(1, 64, 7)
+    assert n_params(InvariantModel(input_nc=1)) == expected
+
+
+def test_state_dict_keys_follow_official_layout():
+    # Same Sequential indices as the official code, so its checkpoints load without renaming keys.
+    gen_keys = ResnetGenerator(3, 3, ngf=8, n_blocks=9).state_dict().keys()
+    assert {"model.1.weight", "model.10.conv_block.1.weight", "model.19.weight", "model.26.bias"} <= set(gen_keys)
+    disc_keys = NLayerDiscriminator(3, ndf=8, n_layers=3).state_dict().keys()
+    assert {"model.0.weight", "model.8.weight", "model.11.bias"} <= set(disc_keys)
+
+
+def test_batch_norm_drops_conv_bias():
+    block = ResnetBlock(8, norm="batch")
+    convs = [m for m in block.modules() if isinstance(m, nn.Conv2d)]
+    assert all(c.bias is None for c in convs)
+    assert all(c.bias is not None for c in ResnetBlock(8, norm="none").modules() if isinstance(c, nn.Conv2d))
+
+
+# --- shapes and ranges ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("padding_type", ["reflect", "replicate", "zero"])
+@pytest.mark.parametrize("norm", ["instance", "batch", "none"])
+def test_generator_shape_and_range(norm, padding_type):
+    net = ResnetGenerator(3, 2, ngf=8, n_blocks=2, norm=norm, padding_type=padding_type, use_dropout=True)
+    y = net(torch.randn(2, 3, 32, 32) * 3)
+    assert y.shape == (2, 2, 32, 32)
+    assert y.min() >= -1 and y.max() <= 1
+
+
+def test_generator_exposes_sequential_model():
+    net = ResnetGenerator(3, 3, ngf=8, n_blocks=2)
+    assert isinstance(net.model, nn.Sequential)
+    assert isinstance(net.model[-1], nn.Tanh)
+
+
+@pytest.mark.parametrize(("size", "patch"), [(32, 2), (128, 14)])
+def test_discriminator_patch_map(size, patch):
+    net = NLayerDiscriminator(3, ndf=8, n_layers=3)
+    assert net(torch.randn(2, 3, size, size)).shape == (2, 1, patch, patch)
+
+
+@pytest.mark.parametrize(("h", "w"), [(28, 28), (32, 40)])
+@pytest.mark.parametrize("input_nc", [1, 3])
+def test_invariant_model_shapes(input_nc, h, w):
+    net = InvariantModel(input_nc=input_nc, ngf=8, n_blocks=3)
+    y, f = net(torch.randn(2, input_nc, h, w))
+    assert y.shape == (2, 1, h, w)
+    assert f.shape == (2, 8, h, w)
+    assert (y >= 0).all()
+
+
+def test_invariant_model_split_and_methods_agree():
+    net = InvariantModel(ngf=8, n_blocks=9).eval()
+    blocks_in_lower = sum(isinstance(m, ResnetBlock) for m in net.lower)
+    blocks_in_upper = sum(isinstance(m, ResnetBlock) for m in net.upper)
+    assert (blocks_in_lower, blocks_in_upper) == (5, 4)
+    x = torch.randn(1, 3, 16, 16)
+    y, f = net(x)
+    torch.testing.assert_close(f, net.features(x))
+    torch.testing.assert_close(y, net.head(f))
+
+
+# --- self-abstraction -------------------------------------------------------------------------------------------
+
+
+def test_whiten_zero_mean_unit_variance():
+    y = torch.randn(3, 4, 20, 24) * 7.5 + 12.0
+    z = whiten(y)
+    torch.testing.assert_close(z.mean(dim=(2, 3)), torch.zeros(3, 4), atol=1e-4, rtol=0)
+    torch.testing.assert_close(z.var(dim=(2, 3), unbiased=False), torch.ones(3, 4), atol=1e-4, rtol=0)
+
+
+def test_self_abstraction_is_relu_of_whiten():
+    y = torch.randn(2, 1, 16, 16) * 0.3 - 4.0
+    out = self_abstraction(y)
+    assert (out >= 0).all()
+    torch.testing.assert_close(out, torch.relu(whiten(y)))
+    assert (out > 0).any()
+
+
+def test_whiten_rejects_bad_eps():
+    with pytest.raises(ValueError, match="-1"):
+        whiten(torch.randn(1, 1, 4, 4), eps=-1)
+
+
+# --- init -------------------------------------------------------------------------------------------------------
+
+
+def test_init_weights_normal():
+    net = nn.Sequential(nn.Conv2d(256, 256, 3), nn.BatchNorm2d(256), nn.Linear(32, 32))
+    assert init_weights(net, "normal", 0.02) is net
+    conv, bn, lin = net
+    assert conv.weight.std().item() == pytest.approx(0.02, rel=0.02)
+    assert conv.weight.mean().abs().item() < 1e-3
+    assert torch.count_nonzero(conv.bias) == 0 and torch.count_nonzero(lin.bias) == 0
+    assert bn.weight.mean().item() == pytest.approx(1.0, abs=0.01)
+    assert torch.count_nonzero(bn.bias) == 0
+
+
+@pytest.mark.parametrize("init_type", ["xavier", "kaiming", "orthogonal"])
+def test_init_weights_other_types_zero_biases(init_type):
+    net = init_weights(ResnetGenerator(3, 3, ngf=8, n_blocks=1, norm="none"), init_type)
+    biases = [m.bias for m in net.modules() if isinstance(m, nn.modules.conv._ConvNd)]
+    assert biases and all(torch.count_nonzero(b) == 0 for b in biases)
+
+
+def test_init_weights_rejects_unknown_type():
+    with pytest.raises(ValueError, match="uniformish"):
+        init_weights(nn.Linear(2, 2), "uniformish")
+
+
+# --- memory format and autocast ---------------------------------------------------------------------------------
+
+
+def _tiny_nets():
+    return [ResnetGenerator(3, 3, ngf=8, n_blocks=2), NLayerDiscriminator(3, ndf=8), InvariantModel(3, 1, 8, 3)]
+
+
+def _first(out):
+    return out[0] if isinstance(out, tuple) else out
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_channels_last_matches_contiguous(index):
+    net = init_weights(_tiny_nets()[index]).eval()
+    x = torch.randn(2, 3, 32, 32)
+    with torch.no_grad():
+        ref = _first(net(x))
+        net_cl = copy.deepcopy(net).to(memory_format=torch.channels_last)
+        out = _first(net_cl(x.contiguous(memory_format=torch.channels_last)))
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
+
+
+# bf16 keeps 8 mantissa bits (~0.4% relative error per op); after a dozen layers the outputs, which are of unit
+# scale, drift by a few hundredths, so 0.2 absolute catches breakage without flaking on rounding.
+BF16_ATOL = 0.2
+
+
+@pytest.mark.parametrize("index", range(3))
+def test_bf16_autocast_close_to_fp32(index):
+    net = _tiny_nets()[index].eval()
+    x = torch.randn(2, 3, 32, 32)
+    with torch.no_grad():
+        ref = _first(net(x))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = _first(net(x))
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out.float(), ref, atol=BF16_ATOL, rtol=0)
+
+
+# --- argument checking ------------------------------------------------------------------------------------------
+
+
+def test_get_norm_layer_kinds():
+    assert isinstance(get_norm_layer("instance")(4), nn.InstanceNorm2d)
+    assert not get_norm_layer("instance")(4).affine
+    bn = get_norm_layer("batch")(4)
+    assert isinstance(bn, nn.BatchNorm2d) and bn.affine and bn.track_running_stats
+    assert isinstance(get_norm_layer("none")(4), nn.Identity)
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: get_norm_layer("layer"),
+        lambda: ResnetBlock(8, norm="layer"),
+        lambda: ResnetGenerator(3, 3, norm="layer"),
+        lambda: NLayerDiscriminator(3, norm="layer"),
+        lambda: InvariantModel(norm="layer"),
+    ],
+)
+def test_bad_norm_raises(build):
+    with pytest.raises(ValueError, match="'layer'.*instance"):
+        build()
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: ResnetBlock(8, padding_type="circular"),
+        lambda: ResnetGenerator(3, 3, padding_type="circular"),
+        lambda: ResnetGenerator(3, 3, n_blocks=0, padding_type="circular"),
+        lambda: InvariantModel(padding_type="circular"),
+    ],
+)
+def test_bad_padding_raises(build):
+    with pytest.raises(ValueError, match="'circular'.*reflect"):
+        build()
+
+
+def test_bad_counts_raise():
+    with pytest.raises(ValueError, match="n_blocks"):
+        InvariantModel(n_blocks=0)
+    with pytest.raises(ValueError, match="ngf"):
+        ResnetGenerator(3, 3, ngf=0)

@@ -1,0 +1,344 @@
+"""Tests of domadapt.registry: discovery is faked by monkeypatching ``registry._iter_entry_points``."""
+
+from __future__ import annotations
+
+import types
+
+import entrypoints
+import pytest
+
+from domadapt import registry
+from domadapt.errors import PluginError
+from domadapt.registry import PluginRecord
+
+LOSSES = "domadapt.losses"
+
+
+class AdversarialLoss:
+    def __init__(self, weight: float = 1.0):
+        self.weight = weight
+
+
+class CycleLoss:
+    def __init__(self, weight: float = 10.0, mode: str = "l1"):
+        self.weight = weight
+        self.mode = mode
+
+
+class FakeEntryPoint:
+    """Looks like ``entrypoints.EntryPoint``; ``.load()`` returns ``target`` or raises it if it is an exception."""
+
+    def __init__(self, name, distribution, target, value=None):
+        self.name = name
+        self.distro = None if distribution is None else types.SimpleNamespace(name=distribution, version="1.0")
+        self.target = target
+        value = value or f"fake.{name}:{getattr(target, '__name__', 'X')}"
+        self.module_name, _, self.object_name = value.partition(":")
+        self.calls = 0
+
+    def load(self):
+        self.calls += 1
+        if isinstance(self.target, BaseException):
+            raise self.target
+        return self.target
+
+
+@pytest.fixture(autouse=True)
+def clean(monkeypatch):
+    monkeypatch.delenv(registry.AUTOLOAD_ENV, raising=False)
+    registry.refresh(registrations=True)
+    yield
+    registry.refresh(registrations=True)
+
+
+def fake_discovery(monkeypatch, groups):
+    """Makes ``_iter_entry_points`` yield ``groups[group]``; returns a list that counts the scans."""
+    scans = []
+
+    def fake(group):
+        scans.append(group)
+        return iter(groups.get(group, []))
+
+    monkeypatch.setattr(registry, "_iter_entry_points", fake)
+    return scans
+
+
+def test_listing_is_sorted_lazy_and_cached(monkeypatch):
+    cycle = FakeEntryPoint("cycle", "domadapt", CycleLoss)
+    adv = FakeEntryPoint("adversarial", "domadapt", AdversarialLoss)
+    scans = fake_discovery(monkeypatch, {LOSSES: [cycle, adv]})
+
+    assert registry.list_losses() == ["adversarial", "cycle"]
+    assert registry.list_losses("c*") == ["cycle"]
+    assert registry.list_names("losses", "z*") == []
+    assert registry.list_methods() == []
+    assert cycle.calls == 0 and adv.calls == 0  # listing imports nothing
+
+    assert registry.get_loss("cycle") is CycleLoss
+    assert registry.get_loss("cycle") is CycleLoss
+    assert cycle.calls == 1 and adv.calls == 0  # loaded once, only the one asked for
+    assert registry.distribution_of("losses", "cycle") == "domadapt"
+
+    assert scans.count(LOSSES) == 1  # the scan is cached per group
+    registry.refresh()
+    registry.list_losses()
+    assert scans.count(LOSSES) == 2
+
+
+def test_unknown_name_lists_available(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [
+                FakeEntryPoint("cycle", "domadapt", CycleLoss),
+                FakeEntryPoint("adversarial", "domadapt", AdversarialLoss),
+            ]
+        },
+    )
+    with pytest.raises(PluginError, match=r"^unknown loss 'foo'; available: adversarial, cycle$") as info:
+        registry.get_loss("foo")
+    assert info.value.group == LOSSES and info.value.name == "foo"
+    with pytest.raises(PluginError, match=r"unknown method 'mdi'; available: \(none\)"):
+        registry.create_method("mdi")
+
+
+def test_broken_plugin_is_reported_and_others_still_load(monkeypatch):
+    bad = FakeEntryPoint("bad", "foo", ModuleNotFoundError("No module named 'bar'"), value="bar.loss:BadLoss")
+    good = FakeEntryPoint("good", "domadapt", CycleLoss)
+    fake_discovery(monkeypatch, {LOSSES: [bad, good]})
+
+    assert registry.list_losses() == ["bad", "good"]
+    expected = (
+        "plugin 'bad' in group domadapt.losses from distribution 'foo' failed to import: "
+        "ModuleNotFoundError: No module named 'bar'"
+    )
+    with pytest.raises(PluginError) as info:
+        registry.load("losses", "bad")
+    assert str(info.value) == expected
+    assert isinstance(info.value.__cause__, ModuleNotFoundError)
+    assert registry.get_loss("good") is CycleLoss
+
+    record = PluginRecord(LOSSES, "bad", "foo", "bar.loss:BadLoss", "ModuleNotFoundError: No module named 'bar'")
+    assert registry.broken() == [record]
+    assert registry.broken("losses") == [record]
+    assert registry.broken("methods") == []
+    with pytest.raises(PluginError, match="failed to import"):  # the failure is remembered until refresh()
+        registry.get_loss("bad")
+    assert bad.calls == 1
+
+
+def test_check_all_loads_everything_and_splits_ok_from_broken(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [
+                FakeEntryPoint("good", "domadapt", CycleLoss),
+                FakeEntryPoint("bad", "foo", ImportError("cannot import name 'X'"), value="foo.x:X"),
+            ],
+            "domadapt.methods": [FakeEntryPoint("mdi", "domadapt", AdversarialLoss)],
+        },
+    )
+    ok, bad = registry.check_all()
+    assert [(r.group, r.name, r.distribution, r.error) for r in ok] == [
+        ("domadapt.methods", "mdi", "domadapt", None),
+        (LOSSES, "good", "domadapt", None),
+    ]
+    assert [(r.name, r.distribution, r.error) for r in bad] == [("bad", "foo", "ImportError: cannot import name 'X'")]
+    assert registry.scan("losses").records[0].error == "ImportError: cannot import name 'X'"
+
+
+def test_same_name_from_two_distributions_is_a_conflict(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [
+                FakeEntryPoint("ssim", "alpha-plugins", CycleLoss, value="alpha.ssim:SSIM"),
+                FakeEntryPoint("ssim", "beta-plugins", CycleLoss, value="beta.ssim:SSIM"),
+                FakeEntryPoint("cycle", "domadapt", CycleLoss),
+            ]
+        },
+    )
+    for call in (registry.list_losses, lambda: registry.get_loss("ssim"), lambda: registry.create_loss("ssim")):
+        with pytest.raises(PluginError) as info:
+            call()
+        message = str(info.value)
+        assert "'ssim'" in message and LOSSES in message
+        assert "'alpha-plugins'" in message and "'beta-plugins'" in message
+        assert info.value.name == "ssim"
+
+    assert registry.get_loss("cycle") is CycleLoss  # other names of the group still load
+    report = registry.scan("losses")
+    assert sorted(report.conflicts) == ["ssim"]
+    assert [r.distribution for r in report.conflicts["ssim"]] == ["alpha-plugins", "beta-plugins"]
+    assert "beta-plugins" in report.messages()[0]
+    assert registry.describe()[LOSSES] == [("cycle", "domadapt"), ("ssim", "alpha-plugins"), ("ssim", "beta-plugins")]
+    _, bad = registry.check_all("losses")
+    assert {r.distribution for r in bad} == {"alpha-plugins", "beta-plugins"}
+    assert all("claimed by more than one distribution" in r.error for r in bad)
+
+
+def test_same_distribution_seen_twice_is_not_a_conflict(monkeypatch):
+    first = FakeEntryPoint("cycle", "domadapt", CycleLoss, value="domadapt.losses.cycle:CycleLoss")
+    again = FakeEntryPoint("cycle", "domadapt", CycleLoss, value="domadapt.losses.cycle:CycleLoss")
+    fake_discovery(monkeypatch, {LOSSES: [first, again]})
+    assert registry.list_losses() == ["cycle"]
+    assert registry.get_loss("cycle") is CycleLoss
+    assert registry.scan("losses").conflicts == {}
+
+
+def test_same_distribution_with_two_targets_is_a_conflict(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [
+                FakeEntryPoint("cycle", "foo", CycleLoss, value="a:X"),
+                FakeEntryPoint("cycle", "foo", CycleLoss, value="b:Y"),
+            ]
+        },
+    )
+    with pytest.raises(PluginError, match=r"'foo' \(a:X\), 'foo' \(b:Y\)"):
+        registry.list_losses()
+
+
+def test_no_autoload_hides_entry_points_but_keeps_registrations(monkeypatch):
+    scans = fake_discovery(monkeypatch, {LOSSES: [FakeEntryPoint("cycle", "domadapt", CycleLoss)]})
+    registry.register("losses", "mine", AdversarialLoss)
+    monkeypatch.setenv(registry.AUTOLOAD_ENV, "1")
+
+    assert registry.list_losses() == ["mine"]
+    assert registry.get_loss("mine") is AdversarialLoss
+    with pytest.raises(PluginError, match=r"unknown loss 'cycle'; available: mine \(.*DOMADAPT_NO_PLUGIN_AUTOLOAD"):
+        registry.get_loss("cycle")
+    assert scans == []  # entry points were not even scanned
+
+    monkeypatch.setenv(registry.AUTOLOAD_ENV, "0")
+    assert registry.list_losses() == ["cycle", "mine"]
+
+
+def test_register_decorators_and_register_function():
+    @registry.register_method("m")
+    class Method:
+        pass
+
+    @registry.register_loss("l")
+    class Loss:
+        pass
+
+    @registry.register_dataset("d")
+    class Dataset:
+        pass
+
+    @registry.register_task("t")
+    def task():
+        return "task"
+
+    assert isinstance(Method, type)  # the decorators return their target unchanged
+    assert registry.get_method("m") is Method
+    assert registry.get_loss("l") is Loss
+    assert registry.get_dataset("d") is Dataset
+    assert registry.get_task("t") is task
+    assert [registry.list_methods(), registry.list_losses(), registry.list_datasets(), registry.list_tasks()] == [
+        ["m"], ["l"], ["d"], ["t"]
+    ]
+    assert registry.distribution_of("tasks", "t") == "<local>"
+
+    assert registry.register("losses", "l", CycleLoss) is CycleLoss  # same distribution: replaces
+    assert registry.get_loss("l") is CycleLoss
+    with pytest.raises(PluginError, match=r"'<local>'.*'other'"):
+        registry.register("losses", "l", AdversarialLoss, distribution="other")
+    with pytest.raises(PluginError, match="non-empty string"):
+        registry.register("losses", "", AdversarialLoss)
+
+
+def test_local_registration_clashing_with_entry_point_is_a_conflict(monkeypatch):
+    fake_discovery(monkeypatch, {LOSSES: [FakeEntryPoint("cycle", "domadapt", CycleLoss)]})
+    registry.register("losses", "cycle", AdversarialLoss)
+    with pytest.raises(PluginError, match=r"'domadapt'.*'<local>'"):
+        registry.get_loss("cycle")
+
+
+def test_create_passes_kwargs(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [FakeEntryPoint("cycle", "domadapt", CycleLoss)],
+            "domadapt.methods": [FakeEntryPoint("mdi", "domadapt", AdversarialLoss)],
+            "domadapt.datasets": [FakeEntryPoint("folder", "domadapt", CycleLoss)],
+            "domadapt.tasks": [FakeEntryPoint("seg", "domadapt", AdversarialLoss)],
+        },
+    )
+    loss = registry.create_loss("cycle", weight=2.5, mode="l2")
+    assert isinstance(loss, CycleLoss) and (loss.weight, loss.mode) == (2.5, "l2")
+    assert registry.create_method("mdi", weight=3).weight == 3
+    assert registry.create_dataset("folder").mode == "l1"
+    assert registry.create_task("seg", weight=0.5).weight == 0.5
+    assert registry.create("losses", "cycle", weight=1.0).weight == 1.0
+
+    expected = r"cannot create loss 'cycle' with options \['colour'\].*accepted options: weight, mode"
+    with pytest.raises(PluginError, match=expected):
+        registry.create_loss("cycle", colour="red")
+
+    registry.register("tasks", "constant", 42)
+    assert registry.get_task("constant") == 42
+    with pytest.raises(PluginError, match="task 'constant' is a int instance, not callable"):
+        registry.create_task("constant")
+
+
+def test_unknown_kind_lists_the_four_kinds():
+    expected = r"^unknown plugin kind 'widgets'; expected one of: datasets, losses, methods, tasks$"
+    for call in (
+        lambda: registry.list_names("widgets"),
+        lambda: registry.load("widgets", "x"),
+        lambda: registry.create("widgets", "x"),
+        lambda: registry.register("widgets", "x", object()),
+        lambda: registry.scan("widgets"),
+        lambda: registry.broken("widgets"),
+    ):
+        with pytest.raises(PluginError, match=expected):
+            call()
+    assert registry.list_names(LOSSES) == registry.list_losses()  # a group name is accepted as a kind too
+
+
+def test_tuple_items_and_missing_distribution(monkeypatch):
+    fake_discovery(
+        monkeypatch,
+        {
+            LOSSES: [
+                ("cycle", "domadapt", lambda: CycleLoss),
+                FakeEntryPoint("orphan", None, AdversarialLoss),
+            ]
+        },
+    )
+    assert registry.get_loss("cycle") is CycleLoss
+    assert registry.distribution_of("losses", "cycle") == "domadapt"
+    assert registry.distribution_of("losses", "orphan") == "<unknown distribution>"
+
+
+def test_scan_failure_is_a_plugin_error(monkeypatch):
+    def explode(group):
+        raise ValueError("bad entry_points.txt")
+
+    monkeypatch.setattr(registry, "_iter_entry_points", explode)
+    with pytest.raises(PluginError, match=r"scanning entry-point group domadapt.losses failed: ValueError: bad"):
+        registry.list_losses()
+
+
+def test_real_entrypoints_with_a_fake_distribution(tmp_path, monkeypatch):
+    dist_info = tmp_path / "fakeplugin-0.1.dist-info"
+    dist_info.mkdir()
+    (dist_info / "METADATA").write_text("Metadata-Version: 2.1\nName: fakeplugin\nVersion: 0.1\n")
+    (dist_info / "entry_points.txt").write_text("[domadapt.losses]\nbrokenthing = no_such_module_xyz:Thing\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.refresh()
+
+    found = [ep for ep in entrypoints.get_group_all(LOSSES) if ep.name == "brokenthing"]
+    assert [ep.distro.name for ep in found] == ["fakeplugin"]
+    assert "brokenthing" in [name for name, _ in registry.describe()[LOSSES]]
+    assert registry.distribution_of("losses", "brokenthing") == "fakeplugin"
+
+    with pytest.raises(PluginError) as info:
+        registry.get_loss("brokenthing")
+    message = str(info.value)
+    assert "'fakeplugin'" in message and "no_such_module_xyz" in message
+    assert message.startswith("plugin 'brokenthing' in group domadapt.losses from distribution 'fakeplugin'")
+    assert [(r.name, r.distribution) for r in registry.broken("losses")] == [("brokenthing", "fakeplugin")]
