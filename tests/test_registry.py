@@ -12,6 +12,7 @@ from domadapt.errors import PluginError
 from domadapt.registry import PluginRecord
 
 LOSSES = "domadapt.losses"
+REAL_DISCOVERY = registry._iter_entry_points
 
 
 class AdversarialLoss:
@@ -46,6 +47,8 @@ class FakeEntryPoint:
 @pytest.fixture(autouse=True)
 def clean(monkeypatch):
     monkeypatch.delenv(registry.AUTOLOAD_ENV, raising=False)
+    # No real plugins by default: each test fakes the entry points it needs.
+    monkeypatch.setattr(registry, "_iter_entry_points", lambda group: iter(()))
     registry.refresh(registrations=True)
     yield
     registry.refresh(registrations=True)
@@ -329,6 +332,7 @@ def test_real_entrypoints_with_a_fake_distribution(tmp_path, monkeypatch):
     (dist_info / "METADATA").write_text("Metadata-Version: 2.1\nName: fakeplugin\nVersion: 0.1\n")
     (dist_info / "entry_points.txt").write_text("[domadapt.losses]\nbrokenthing = no_such_module_xyz:Thing\n")
     monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(registry, "_iter_entry_points", REAL_DISCOVERY)
     registry.refresh()
 
     found = [ep for ep in entrypoints.get_group_all(LOSSES) if ep.name == "brokenthing"]
