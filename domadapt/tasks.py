@@ -17,6 +17,7 @@ import torch
 from rich.table import Table
 from torch.utils.data import Dataset
 
+from .data.base import TensorImages
 from .data.transforms import match_channels, resize, to_model_range
 
 __all__ = ["Task", "TaskEnv", "TaskResult", "PROTOCOL_TITLES"]
@@ -60,6 +61,11 @@ class TaskEnv:
 
     def raw(self, dataset: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
         """All images of ``dataset`` prepared as the method sees them (resized, [-1, 1]) and their labels, on CPU."""
+        if isinstance(dataset, TensorImages):
+            images, labels = dataset.all()
+            prepared = [to_model_range(resize(match_channels(chunk, self.channels), self.image_size))
+                        for chunk in images.split(1024)]
+            return (torch.cat(prepared) if prepared else images), labels.long()
         images, labels = [], []
         for i in range(len(dataset)):
             img, label = dataset[i]

@@ -106,10 +106,13 @@ class Trainer:
         run_dir: the run directory (created by the caller; the CLI refuses to reuse one silently).
         resume: continue from ``run_dir/checkpoints/last.pt``.
         show_progress: draw a rich progress bar (rank 0 only).
+        stop_at_step: stop after this global step as an interruption would (no final checkpoint beyond the
+            regular ones); for time-boxed runs and for testing resumption.
     """
 
     def __init__(self, recipe: Recipe, run_dir: str | Path, resume: bool = False, show_progress: bool = True,
-                 console: Any = None):
+                 console: Any = None, stop_at_step: int | None = None):
+        self.stop_at_step = stop_at_step
         self.recipe = recipe
         self.run_dir = Path(run_dir)
         self.resume = resume
@@ -267,8 +270,10 @@ class Trainer:
                             sched_d.step()
                     if step % cfg.checkpoint_every == 0 or end_of_epoch:
                         self.save(step, finished=step == total_steps)
-                    if end_of_epoch:
+                    if end_of_epoch or step == self.stop_at_step:
                         break
+                if step == self.stop_at_step:
+                    break
         if self.world > 1:
             dist.barrier()
         return method.eval()

@@ -1,0 +1,350 @@
+#!/usr/bin/env python
+"""MDI training-step benchmark: throughput (image pairs/s), peak memory and FLOPs, `released` vs `fast` mode.
+
+released: fp32 eager, contiguous tensors, and every forward pass the released MDII code runs each step (the
+    identity outputs x_aa, x_bb and M on them too, joined to the loss with weight 0 so their backward runs as well).
+    Unlike the released code, M still sees A and B in one batch (the library's batching is kept).
+fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP bf16, else fp16 with a grad scaler), channels_last
+    nets and inputs, and only the forward passes the paper's losses read (the lazy context does that itself).
+
+Both use the paper's losses (lsgan adversarial 1, cycle 10, domain 1, ssim_disc 0.1, triplet_divs 0.1) and the
+trainer's step: G update with the discriminators frozen, then the D update, Adam(2e-4, 0.5, 0.999). Inputs are
+random tensors in [-1, 1], not images. Each (size, mode) runs in a fresh subprocess so that the peak RSS
+(ru_maxrss, a process-wide high-water mark) belongs to that configuration alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+MARK = "@@RESULT "
+DEFAULT_SIZES = ["128:3:1", "32:1:16:ngf=32,nef=32,ndf=32,n_blocks=6,invariant_blocks=6,n_layers_d=2"]
+PAPER_LOSSES = {"adversarial": {"weight": 1.0, "mode": "lsgan"}, "cycle": {"weight": 10.0},
+                "domain": {"weight": 1.0}, "ssim_disc": {"weight": 0.1}, "triplet_divs": {"weight": 0.1}}
+# Quoted in the issue for the released MDII code at 128x128, batch 1, fp32, on this machine: NOT measured here.
+REFERENCE = {"s_per_step": 7.0, "pairs_per_s": 0.14, "gflop_per_step": 791.0, "peak_gb": 4.7}
+TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
+
+
+def parse_size(text: str) -> dict:
+    """SIZE:CHANNELS:BATCH[:key=val,...] (keys are MDI method options; none given means the full-size nets)."""
+    parts = text.split(":")
+    if len(parts) < 3:
+        raise argparse.ArgumentTypeError(f"size {text!r} is not SIZE:CHANNELS:BATCH[:key=val,...]")
+    nets = dict(kv.split("=", 1) for kv in parts[3].split(",") if kv) if len(parts) > 3 else {}
+    return {"size": int(parts[0]), "channels": int(parts[1]), "batch": int(parts[2]),
+            "nets": {k: int(v) for k, v in nets.items()}, "spec": text}
+
+
+def cpu_model() -> str:
+    with contextlib.suppress(OSError):
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def rss_kib() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def peak_kib() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+
+
+# --------------------------------------------------------------------------------------------- workers
+def setup_torch(args):
+    import torch
+    torch.set_num_threads(args.threads)
+    from domadapt.train.precision import resolve_device
+    return torch, resolve_device(args.device)
+
+
+def sync(torch, device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def step_worker(args, cfg: dict, mode: str) -> dict:
+    torch, device = setup_torch(args)
+    from torch.utils.flop_counter import FlopCounterMode
+    from domadapt.recipe import parse_recipe
+    from domadapt.testing import tiny_recipe_data
+    from domadapt.train.precision import resolve_precision
+    from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method
+
+    fast = mode == "fast"
+    s, c, b = cfg["size"], cfg["channels"], cfg["batch"]
+    shapes = {"name": "synthetic_shapes", "size": s, "count": 4, "channels": min(c, 3)}
+    data = tiny_recipe_data(
+        method={"name": "mdi", **cfg["nets"]}, losses=PAPER_LOSSES,
+        data={"source": {**shapes, "domain": "A"}, "target": {**shapes, "domain": "B"}, "image_size": s,
+              "channels": c, "flip": False},
+        train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
+               "channels_last": fast})
+    recipe = parse_recipe(data, source="benchmarks/train_step.py")
+    precision = resolve_precision(recipe.train.precision, device)
+    fmt = torch.channels_last if fast else torch.contiguous_format
+    method = build_method(recipe).to(device).to(memory_format=fmt)
+    losses = [(spec.name, spec.weight, spec.cls(spec.config)) for spec in recipe.losses]
+    for i, (_, _, loss) in enumerate(losses):  # seeded as the trainer seeds them
+        for j, pool in enumerate(getattr(loss, "pools", {}).values()):
+            pool.generator.manual_seed(recipe.seed * 1000 + i * 10 + j)
+    gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
+    t = recipe.train
+    opt_g = torch.optim.Adam(gen_step.parameters(), lr=t.lr, betas=(t.beta1, t.beta2))
+    opt_d = torch.optim.Adam(disc_step.parameters(), lr=t.lr, betas=(t.beta1, t.beta2))
+    scaler_g = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
+    scaler_d = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
+    method.train()
+    sync(torch, device)
+    base_rss = rss_kib()
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+        base_cuda = torch.cuda.memory_allocated(device)
+
+    g = torch.Generator().manual_seed(0)
+    n_steps = args.steps or (5 if s >= 64 else 10)
+    pairs = [tuple((torch.rand(b, c, s, s, generator=g) * 2 - 1).to(device).contiguous(memory_format=fmt)
+                   for _ in range(2)) for _ in range(min(n_steps + args.warmup, 8))]
+
+    def set_d(flag):
+        for p in disc_step.parameters():
+            p.requires_grad_(flag)
+
+    def step(x_a, x_b, autocast=True):
+        amp = precision.autocast() if autocast else contextlib.nullcontext()
+        set_d(False)
+        with amp:
+            total, _, ctx = gen_step(x_a, x_b)
+            if not fast:  # the released code's unused forward passes, in the graph with weight 0
+                M = method.M
+                extra = ctx.x_aa.mean() + ctx.x_bb.mean() + M(ctx.x_aa)[0].mean() + M(ctx.x_bb)[0].mean()
+                total = total + 0 * extra.float()
+        float(total.detach())  # the trainer's finiteness check (a device sync)
+        opt_g.zero_grad(set_to_none=True)
+        scaler_g.scale(total).backward()
+        scaler_g.step(opt_g)
+        scaler_g.update()
+        set_d(True)
+        with amp:
+            d_total, _ = disc_step(ctx)
+        float(d_total.detach())
+        opt_d.zero_grad(set_to_none=True)
+        scaler_d.scale(d_total).backward()
+        scaler_d.step(opt_d)
+        scaler_d.update()
+
+    for i in range(args.warmup):
+        step(*pairs[i % len(pairs)])
+    times = []
+    sync(torch, device)
+    t_all = time.perf_counter()
+    for i in range(n_steps):
+        t0 = time.perf_counter()
+        step(*pairs[(args.warmup + i) % len(pairs)])
+        sync(torch, device)
+        times.append(time.perf_counter() - t0)
+    wall = time.perf_counter() - t_all
+    out = {"size": cfg["spec"], "mode": mode, "precision": precision.name, "layout": "channels_last" if fast
+           else "contiguous", "steps": n_steps, "batch": b, "median_s": statistics.median(times),
+           "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss, "peak_rss_kib": peak_kib()}
+    out["growth_rss_kib"] = out["peak_rss_kib"] - base_rss
+    out["pairs_per_s"] = b / out["mean_s"]
+    if device.type == "cuda":
+        out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
+        out["cuda_growth_bytes"] = out["cuda_peak_bytes"] - base_cuda
+    # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading.
+    with FlopCounterMode(display=False) as counter:
+        step(*pairs[0], autocast=False)
+    out["gflop_per_step"] = counter.get_total_flops() / 1e9
+    out["gflop_per_s"] = out["gflop_per_step"] / out["mean_s"]
+    if args.profile:
+        out["profile"] = profile_step(torch, lambda: step(*pairs[0]))
+    return out
+
+
+def profile_step(torch, run) -> dict:
+    from torch.profiler import ProfilerActivity, profile
+    acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if torch.cuda.is_available() else [])
+    with profile(activities=acts) as prof:
+        run()
+    events = [(e.key, e.self_cpu_time_total / 1e3) for e in prof.key_averages()]
+    total = sum(ms for _, ms in events) or 1e-9
+    top = sorted(events, key=lambda e: -e[1])[:8]
+
+    def share(*words):
+        return sum(ms for k, ms in events if any(w in k for w in words)) / total
+
+    return {"total_self_ms": total, "top": [{"op": k, "self_ms": ms, "share": ms / total} for k, ms in top],
+            "conv_share": share("conv"), "copy_share": share("aten::copy_", "aten::to", "contiguous"),
+            "pad_share": share("reflection_pad"), "norm_share": share("batch_norm", "instance_norm")}
+
+
+def conv_worker(args) -> dict:
+    torch, device = setup_torch(args)
+    from torch.utils.flop_counter import FlopCounterMode
+    from domadapt.train.precision import resolve_precision
+    fast_prec = resolve_precision("auto", device)
+    out = {}
+    for name, fmt, prec in (("fp32 contiguous", torch.contiguous_format, None),
+                            (f"{fast_prec.name} channels_last", torch.channels_last, fast_prec)):
+        conv = torch.nn.Conv2d(64, 64, 3, padding=1).to(device).to(memory_format=fmt)
+        x = torch.randn(2, 64, 128, 128, device=device).contiguous(memory_format=fmt).requires_grad_(True)
+        amp = prec.autocast if prec else contextlib.nullcontext
+
+        def run():
+            with amp():
+                y = conv(x)
+            y.backward(torch.ones_like(y))
+
+        with FlopCounterMode(display=False) as counter:
+            run()
+        times = []
+        for i in range(3 + 10):
+            sync(torch, device)
+            t0 = time.perf_counter()
+            run()
+            sync(torch, device)
+            if i >= 3:
+                times.append(time.perf_counter() - t0)
+        ms = statistics.median(times)
+        out[name] = {"gflop": counter.get_total_flops() / 1e9, "median_s": ms,
+                     "tflop_per_s": counter.get_total_flops() / ms / 1e12}
+    return out
+
+
+def worker_main(args):
+    job = json.loads(args.worker)
+    res = conv_worker(args) if job["kind"] == "conv" else step_worker(args, job["cfg"], job["mode"])
+    print(MARK + json.dumps(res), flush=True)
+
+
+# ---------------------------------------------------------------------------------------------- parent
+def spawn(args, job: dict) -> dict:
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(job), "--threads", str(args.threads),
+           "--device", args.device, "--warmup", str(args.warmup)]
+    cmd += (["--steps", str(args.steps)] if args.steps else []) + (["--profile"] if args.profile else [])
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(MARK)]
+    if proc.returncode or not lines:
+        sys.stderr.write(proc.stdout + proc.stderr)
+        return {"error": f"worker exited with {proc.returncode}", **job}
+    return json.loads(lines[-1][len(MARK):])
+
+
+def gb(kib: float) -> str:
+    return f"{kib * 1024 / 1e9:.2f} GB"
+
+
+def report(header: dict, conv: dict, results: list[dict]) -> None:
+    try:
+        from rich.console import Console
+        from rich.table import Table
+    except ImportError:  # plain text fallback
+        Console = Table = None
+    cols = ["size:ch:batch", "mode", "precision / layout", "pairs/s", "s/step med", "s/step mean", "GFLOP/step",
+            "GFLOP/s", "peak growth", "peak abs"]
+    rows = []
+    for r in results:
+        if "error" in r:
+            rows.append([r["cfg"]["spec"], r["mode"], "FAILED: " + r["error"]] + [""] * 7)
+            continue
+        cuda = "cuda_peak_bytes" in r
+        growth = f"{r['cuda_growth_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["growth_rss_kib"])
+        peak = f"{r['cuda_peak_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["peak_rss_kib"])
+        rows.append([r["size"].split(":ngf")[0] + (" (digits nets)" if ":" in r["size"][6:] else ""), r["mode"],
+                     f"{r['precision']} / {r['layout']}", f"{r['pairs_per_s']:.3f}", f"{r['median_s']:.3f}",
+                     f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}", f"{r['gflop_per_s']:.1f}", growth, peak])
+    rows.append(["128:3:1", "QUOTED ref: released MDII", "fp32 (not measured here)", f"{REFERENCE['pairs_per_s']}",
+                 f"~{REFERENCE['s_per_step']}", "", f"{REFERENCE['gflop_per_step']:.0f}",
+                 f"{REFERENCE['gflop_per_step'] / REFERENCE['s_per_step']:.0f}", "", f"{REFERENCE['peak_gb']} GB"])
+    rows.append(["128:3:1", "QUOTED target: fast", "(not measured here)", f">= {TARGET['pairs_per_s']:.2f}", "", "",
+                 "", "", "", f"< {TARGET['peak_gb']} GB"])
+    conv_line = "; ".join(f"{k}: {v['tflop_per_s']:.2f} TFLOP/s ({v['median_s'] * 1e3:.1f} ms, {v['gflop']:.2f} GFLOP)"
+                          for k, v in conv.items())
+    if Table:
+        table = Table(title="MDI training step (G + D update), random inputs in [-1, 1]")
+        for c in cols:
+            table.add_column(c, justify="left" if c in cols[:3] else "right")
+        for row in rows:
+            table.add_row(*row)
+        Console(width=200).print(table)
+    else:
+        print("\t".join(cols))
+        for row in rows:
+            print("\t".join(row))
+    print("peak growth = peak RSS during warm-up + timed steps minus RSS right after the nets and optimisers were "
+          "built (* = CUDA max_memory_allocated)")
+    print(f"standalone conv 64->64 3x3 on (2,64,128,128), forward+backward: {conv_line}")
+    by = {(r["size"], r["mode"]): r for r in results if "error" not in r}
+    for (size, mode), r in by.items():
+        rel = by.get((size, "released"))
+        if mode == "fast" and rel:
+            print(f"[{size.split(':ngf')[0]}] fast vs released: {r['pairs_per_s'] / rel['pairs_per_s']:.2f}x "
+                  f"pairs/s, {r['peak_rss_kib'] / rel['peak_rss_kib']:.2f}x peak RSS, "
+                  f"{r['gflop_per_step'] / rel['gflop_per_step']:.2f}x FLOPs")
+        if size.startswith("128:") and mode == "fast":
+            print(f"[{size}] fast vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
+                  f"(target >= 3x), peak {gb(r['peak_rss_kib'])} (target < {TARGET['peak_gb']} GB)")
+        p = r.get("profile")
+        if p:
+            top = ", ".join(f"{e['op']} {e['share']:.0%}" for e in p["top"])
+            print(f"[{size.split(':ngf')[0]} {mode}] profile of one step ({p['total_self_ms'] / 1e3:.2f} s self CPU): "
+                  f"convs {p['conv_share']:.0%}, outside convs {1 - p['conv_share']:.0%} (dtype/layout copies "
+                  f"{p['copy_share']:.0%}, reflection pad {p['pad_share']:.0%}, norms {p['norm_share']:.0%}); "
+                  f"top 8 by self CPU: {top}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", nargs="+", default=DEFAULT_SIZES, type=parse_size,
+                    help="SIZE:CHANNELS:BATCH[:key=val,...] with MDI net options; no options = full-size nets "
+                         "(ngf=nef=ndf=64, 9+9 blocks, 3-layer D)")
+    ap.add_argument("--modes", nargs="+", default=["released", "fast"], choices=["released", "fast"])
+    ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--device", default="auto", choices=["cpu", "cuda", "auto"])
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the usable cores)")
+    ap.add_argument("--profile", action="store_true", help="profile one step per config (top 8 ops by self CPU)")
+    ap.add_argument("--json", default=None, help="write every number to this file")
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    args.threads = args.threads or len(os.sched_getaffinity(0))
+    if args.worker:
+        return worker_main(args)
+    import torch
+    from domadapt.train.precision import cpu_has_native_bf16
+    header = {"torch": torch.__version__, "threads": args.threads, "cpu": cpu_model(),
+              "native bf16": cpu_has_native_bf16(), "device": args.device,
+              "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else "none",
+              "load avg before": round(os.getloadavg()[0], 2)}
+    print(" | ".join(f"{k}: {v}" for k, v in header.items()), flush=True)
+    conv = spawn(args, {"kind": "conv"})
+    results = []
+    for cfg in args.sizes:
+        for mode in args.modes:
+            t0 = time.perf_counter()
+            results.append(spawn(args, {"kind": "step", "cfg": cfg, "mode": mode}))
+            print(f"  ran {cfg['spec']} {mode} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    header["load avg after"] = round(os.getloadavg()[0], 2)
+    print(f"load average (1 min) after the run: {header['load avg after']} (timings assume an otherwise idle machine)")
+    report(header, conv if "error" not in conv else {}, results)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"header": header, "conv": conv, "results": results, "quoted_reference": REFERENCE,
+                       "quoted_target": TARGET}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,5 @@
+"""``python -m domadapt`` runs the CLI (used under ``torchrun``)."""
+
+from .cli import main
+
+main()

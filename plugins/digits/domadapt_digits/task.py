@@ -1,0 +1,249 @@
+"""The digit classification task: a small classifier trained on one domain's labels and scored on the other's.
+
+Protocols, as in the unsupervised domain-adaptation literature (e.g. French, Mackiewicz, Fisher,
+"Self-ensembling for visual domain adaptation", ICLR 2018, Table 1):
+
+* ``source_only``: the head learns from raw labelled source (domain A) images; scored on raw target test images.
+  The lower bound: what no adaptation gives.
+* ``adapted``: the head learns from ``method.encode(source, "A")``; scored on ``method.encode(target test, "B")``.
+  The invariance learner's result: target labels are never used.
+* ``target_only``: the head learns from raw labelled target train images; scored on raw target test images.
+  The upper bound (supervised on the target domain).
+
+The head sees exactly what :meth:`TaskEnv.raw` and :meth:`TaskEnv.encode` give, for both domains: no per-domain
+statistics are computed anywhere. The score reported is the last epoch's; the target test set never selects a
+model. Every protocol is seeded from ``env.seed`` alone, so a protocol's result does not depend on which others
+run, and the same seed gives the same numbers (up to nondeterministic GPU kernels).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+
+from domadapt.config import bounded
+from domadapt.errors import DataError, RecipeError, TrainingError
+from domadapt.tasks import Task, TaskEnv, TaskResult
+
+from .metrics import accuracy, confusion_matrix, json_floats, per_class_accuracy
+from .nets import create_classifier
+
+__all__ = ["ClassificationTask", "HeadInputs", "PROTOCOLS", "translate"]
+
+PROTOCOLS = ("source_only", "adapted", "target_only")
+
+
+@dataclass
+class HeadInputs:
+    """What a protocol's head trains and is tested on: (N, C, H, W) float32 inputs and int64 labels, on CPU."""
+
+    train_x: torch.Tensor
+    train_y: torch.Tensor
+    test_x: torch.Tensor
+    test_y: torch.Tensor
+
+
+def translate(x: torch.Tensor, max_shift: int, generator: torch.Generator) -> torch.Tensor:
+    """Shift each image of a batch by a random whole number of pixels in [-max_shift, max_shift] on both axes.
+
+    Edges are replicated rather than filled with a constant: inputs may be [-1, 1] images or encoded feature maps,
+    whose background value is not known here.
+    """
+    if max_shift <= 0:
+        return x
+    n, _, h, w = x.shape
+    padded = F.pad(x, (max_shift,) * 4, mode="replicate")
+    offsets = torch.randint(0, 2 * max_shift + 1, (n, 2), generator=generator)
+    return torch.stack([padded[i, :, dy:dy + h, dx:dx + w] for i, (dy, dx) in enumerate(offsets.tolist())])
+
+
+def _short_name(source: object) -> str:
+    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Source")
+
+
+class ClassificationTask(Task):
+    """Digit classification with the source-only / adapted / target-only protocols (see the module docstring)."""
+
+    @dataclass
+    class Config:
+        """Options of the classification task.
+
+        Attributes:
+            net: the head, ``"se"`` (French et al. 2018 digits network) or ``"lenet"`` (LeNet-5 style).
+            epochs: training epochs of each head.
+            batch_size: head training batch size.
+            lr: Adam learning rate (Kingma & Ba, ICLR 2015).
+            weight_decay: Adam's L2 weight decay.
+            protocols: which protocols to run, in the order the table shows them.
+            augment: shift training images by up to 2 pixels at random (never the test images).
+        """
+
+        net: Literal["se", "lenet"] = "se"
+        epochs: int = bounded(20, min=1)
+        batch_size: int = bounded(64, min=1)
+        lr: float = bounded(1e-3, min=0.0, min_exclusive=True)
+        weight_decay: float = bounded(0.0, min=0.0)
+        protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
+        augment: bool = False
+
+        def check(self) -> None:
+            """Raise ValueError naming the first bad option (recipes get this through ``domadapt.config.build``)."""
+            if self.net not in ("se", "lenet"):
+                raise ValueError(f"net is {self.net!r}; expected 'se' or 'lenet'")
+            for name in ("epochs", "batch_size"):
+                value = getattr(self, name)
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise ValueError(f"{name} is {value!r}; expected a positive integer")
+            if not self.lr > 0 or not self.weight_decay >= 0:
+                raise ValueError(f"lr is {self.lr!r} and weight_decay {self.weight_decay!r}; expected lr > 0 and "
+                                 f"weight_decay >= 0")
+            if not self.protocols:
+                raise ValueError(f"protocols is empty; expected some of {', '.join(PROTOCOLS)}")
+            for p in self.protocols:
+                if p not in PROTOCOLS:
+                    raise ValueError(f"unknown protocol {p!r} in protocols; accepted: {', '.join(PROTOCOLS)}")
+            if len(set(self.protocols)) != len(self.protocols):
+                raise ValueError(f"protocols {self.protocols!r} name a protocol twice")
+
+    def __init__(self, config: ClassificationTask.Config | None = None):
+        super().__init__(config)
+        self._raw: dict[tuple[str, str], tuple[torch.Tensor, torch.Tensor]] = {}
+
+    # ---- inputs -------------------------------------------------------------------------------------------------
+
+    def _load(self, env: TaskEnv, domain: str, split: str) -> tuple[torch.Tensor, torch.Tensor]:
+        key = (domain, split)
+        if key not in self._raw:
+            source = env.source if domain == "A" else env.target
+            images, labels = env.raw(source.load(split))
+            where = f"the {'source' if domain == 'A' else 'target'} {split} split ({_short_name(source)})"
+            if images.shape[0] == 0:
+                raise DataError(f"{where} is empty; the classification task needs images there")
+            self._raw[key] = (images.float(), labels.long())
+        return self._raw[key]
+
+    @staticmethod
+    def _labelled(labels: torch.Tensor, where: str, protocol: str) -> torch.Tensor:
+        if bool((labels < 0).any()):
+            raise DataError(f"{where} has unlabelled images (label -1) but protocol {protocol!r} needs its labels; "
+                            f"use a labelled source or drop {protocol!r} from task.protocols")
+        return labels
+
+    def inputs(self, env: TaskEnv, protocol: str) -> HeadInputs:
+        """The exact tensors a protocol's head is trained and tested on.
+
+        Args:
+            env: the task environment.
+            protocol: one of :data:`PROTOCOLS`.
+
+        Raises:
+            ValueError: for an unknown protocol.
+            DataError: when a split the protocol needs is empty or unlabelled.
+            RecipeError: when the method's encodings are not (N, C, H, W) maps of one shape for both domains.
+        """
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"unknown protocol {protocol!r}; accepted: {', '.join(PROTOCOLS)}")
+        test_x, test_y = self._load(env, "B", "test")
+        self._labelled(test_y, "the target test split", protocol)
+        if protocol == "target_only":
+            train_x, train_y = self._load(env, "B", "train")
+            return HeadInputs(train_x, self._labelled(train_y, "the target train split", protocol), test_x, test_y)
+        train_x, train_y = self._load(env, "A", "train")
+        self._labelled(train_y, "the source train split", protocol)
+        if protocol == "adapted":
+            train_x, test_x = env.encode(train_x, "A"), env.encode(test_x, "B")
+            if train_x.ndim != 4 or train_x.shape[1:] != test_x.shape[1:]:
+                raise RecipeError(f"method {env.method_name!r} encodes domain A to {tuple(train_x.shape[1:])} and "
+                                  f"domain B to {tuple(test_x.shape[1:])}; the classification task needs (C, H, W) "
+                                  f"feature maps of one shape for both domains", "task")
+        return HeadInputs(train_x.float(), train_y, test_x.float(), test_y)
+
+    # ---- training -----------------------------------------------------------------------------------------------
+
+    def _num_classes(self, env: TaskEnv) -> int | None:
+        declared = {k for k in (getattr(env.source, "num_classes", None), getattr(env.target, "num_classes", None))
+                    if k is not None}
+        if len(declared) > 1:
+            raise RecipeError(f"the source has {env.source.num_classes} classes and the target "
+                              f"{env.target.num_classes}; classification needs the same classes in both", "data")
+        return declared.pop() if declared else None
+
+    def _fit_and_score(self, env: TaskEnv, protocol: str, data: HeadInputs, num_classes: int) -> dict:
+        cfg = self.config
+        device = torch.device(env.device)
+        n = data.train_x.shape[0]
+        steps = cfg.epochs * -(-n // cfg.batch_size)
+        if device.type == "cuda":
+            rng = torch.random.fork_rng(devices=[device.index if device.index is not None else
+                                                 torch.cuda.current_device()])
+        else:
+            rng = torch.random.fork_rng(devices=[])
+        progress = env.progress(f"classification head ({protocol})", steps) if env.progress else None
+        # fork_rng: seeding for the head must not change the random state of the caller (the core's run).
+        with rng, (progress if progress is not None else contextlib.nullcontext()) as bar:
+            torch.manual_seed(env.seed)
+            shuffle = torch.Generator().manual_seed(env.seed)
+            head = create_classifier(cfg.net, in_channels=data.train_x.shape[1], num_classes=num_classes,
+                                     image_size=tuple(data.train_x.shape[-2:])).to(device).float()
+            opt = torch.optim.Adam(head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+            for epoch in range(cfg.epochs):
+                head.train()
+                for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
+                    x = data.train_x[idx]
+                    if cfg.augment:
+                        x = translate(x, 2, shuffle)
+                    loss = F.cross_entropy(head(x.to(device)), data.train_y[idx].to(device))
+                    if not torch.isfinite(loss):
+                        raise TrainingError(f"classification head ({protocol}): loss became {loss.item()} in "
+                                            f"epoch {epoch + 1}; try a smaller task.lr (now {cfg.lr})")
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    if bar is not None:
+                        bar.advance()
+            # The last epoch's head is scored: no model selection on the target test set.
+            head.eval()
+            with torch.no_grad():
+                pred = torch.cat([head(x.to(device)).argmax(1).cpu() for x in data.test_x.split(env.batch_size)])
+        cm = confusion_matrix(pred, data.test_y, num_classes)
+        return {
+            "accuracy": accuracy(cm) * 100.0,
+            "per_class_accuracy": json_floats(per_class_accuracy(cm), 100.0),
+            "confusion_matrix": cm.tolist(),
+            "train_size": n,
+            "test_size": int(data.test_y.shape[0]),
+        }
+
+    def run(self, env: TaskEnv) -> TaskResult:
+        """Train and score one head per configured protocol.
+
+        Returns:
+            ``rows``: protocol -> ``{"accuracy": percent}``; ``details``: protocol -> accuracy, per-class accuracy
+            (percent, ``None`` for a class absent from the test set), confusion matrix (true rows, predicted
+            columns), train and test sizes.
+
+        Raises:
+            RecipeError, DataError, TrainingError: see :meth:`inputs`; a loss that is not finite.
+        """
+        self.config.check()
+        self._raw.clear()
+        declared = self._num_classes(env)
+        details: dict[str, dict] = {}
+        try:
+            for protocol in self.config.protocols:
+                data = self.inputs(env, protocol)
+                k = declared or int(max(data.train_y.max(), data.test_y.max())) + 1
+                for name, labels in (("train", data.train_y), ("test", data.test_y)):
+                    if int(labels.max()) >= k:
+                        raise DataError(f"protocol {protocol!r}: a {name} label is {int(labels.max())} but the "
+                                        f"sources declare {k} classes (labels 0-{k - 1})")
+                details[protocol] = self._fit_and_score(env, protocol, data, k)
+        finally:
+            self._raw.clear()  # the raw images can be large (60,000 MNIST digits); do not keep them
+        rows = {p: {"accuracy": d["accuracy"]} for p, d in details.items()}
+        title = f"Digit classification: {_short_name(env.source)} -> {_short_name(env.target)}"
+        return TaskResult(task="classification", rows=rows, details=details, title=title)

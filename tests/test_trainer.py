@@ -1,0 +1,225 @@
+"""Trainer behaviour: exact resumption, NaN stop, checkpoints, precision and memory format, data parallel."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from domadapt import registry
+from domadapt.api import prepare_run_dir
+from domadapt.errors import CheckpointError, TrainingError
+from domadapt.losses.base import ConstraintLoss
+from domadapt.recipe import parse_recipe
+from domadapt.testing import tiny_recipe_data
+from domadapt.train.checkpoint import load_checkpoint, save_checkpoint
+from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, Trainer, build_method
+
+
+def _losses_by_step(run_dir: Path) -> dict[int, dict[str, float]]:
+    out = {}
+    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+        rec = json.loads(line)
+        out[rec["step"]] = {k: v for k, v in rec.items() if k not in ("pairs_per_s",)}
+    return out
+
+
+def _train(tmp_path: Path, name: str, data: dict, **kw) -> tuple[Trainer, Path]:
+    recipe = parse_recipe(data)
+    run = tmp_path / name
+    if not kw.get("resume"):
+        prepare_run_dir(run, recipe)
+    trainer = Trainer(recipe, run, show_progress=False, **kw)
+    trainer.fit()
+    return trainer, run
+
+
+def test_resumed_run_reproduces_the_uninterrupted_run(tmp_path):
+    data = tiny_recipe_data()
+    _, full = _train(tmp_path, "full", data)
+    # Interrupted after step 5; the last checkpoint is at step 4 (checkpoint_every = 2), so step 5 is redone.
+    _, part = _train(tmp_path, "part", data, stop_at_step=5)
+    assert load_checkpoint(part / "checkpoints" / "last.pt")["step"] == 4
+    _train(tmp_path, "part", data, resume=True)
+    expected = _losses_by_step(full)
+    lines = [json.loads(line) for line in (part / "metrics.jsonl").read_text().splitlines()]
+    resumed = {rec["step"]: rec for rec in lines[5:]}  # the records written after resuming
+    assert sorted(resumed) == list(range(5, 13))
+    for step, rec in resumed.items():
+        for key, value in expected[step].items():
+            assert rec[key] == pytest.approx(value, rel=1e-6, abs=1e-7), (step, key)
+    a = load_checkpoint(full / "checkpoints" / "last.pt")["method"]
+    b = load_checkpoint(part / "checkpoints" / "last.pt")["method"]
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+
+
+class _NanAtStep3(ConstraintLoss):
+    needs = ("x_a",)
+    calls = 0
+
+    def forward(self, ctx):
+        type(self).calls += 1
+        value = ctx.x_a.new_tensor(float("nan") if type(self).calls == 3 else 0.0)
+        return {"A": value}
+
+
+def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    registry.register("losses", "nan_at_3", _NanAtStep3, distribution="tests")
+    _NanAtStep3.calls = 0
+    data = tiny_recipe_data()
+    data["losses"]["nan_at_3"] = {"weight": 1.0}
+    with pytest.raises(TrainingError) as info:
+        _train(tmp_path, "nan", data)
+    message = str(info.value)
+    assert "step 3" in message and "nan" in message and "nan_at_3_A" in message
+    assert "last good checkpoint" in message
+    state = load_checkpoint(tmp_path / "nan" / "checkpoints" / "last.pt")
+    assert state["step"] == 2  # written before the bad step, and intact
+    registry.refresh(registrations=True)
+
+
+def test_checkpoints_load_with_weights_only_and_refuse_code(tmp_path):
+    good = save_checkpoint(tmp_path / "c.pt", {"step": 3, "w": torch.ones(2)})
+    assert load_checkpoint(good)["step"] == 3
+    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was renamed away
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, ("echo owned > " + str(tmp_path / "owned"),))
+
+    torch.save({"format": 1, "x": Evil()}, tmp_path / "evil.pt")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / "evil.pt")
+    assert not (tmp_path / "owned").exists()
+    (tmp_path / "trunc.pt").write_bytes(good.read_bytes()[:50])
+    with pytest.raises(CheckpointError, match="trunc.pt"):
+        load_checkpoint(tmp_path / "trunc.pt")
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def _one_step_terms(data: dict, precision: str = "fp32", channels_last: bool = False) -> dict[str, float]:
+    data = dict(data)
+    data["train"] = {**data["train"], "precision": precision, "channels_last": channels_last}
+    recipe = parse_recipe(data)
+    method = build_method(recipe)
+    if channels_last:
+        method = method.to(memory_format=torch.channels_last)
+    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+    gen, disc = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
+    g = torch.Generator().manual_seed(0)
+    x_a = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    if channels_last:
+        x_a, x_b = (x.contiguous(memory_format=torch.channels_last) for x in (x_a, x_b))
+    from domadapt.train.precision import resolve_precision
+    prec = resolve_precision(precision, torch.device("cpu"))
+    with prec.autocast():
+        total, terms, ctx = gen(x_a, x_b)
+        d_total, d_terms = disc(ctx)
+    scale = float(torch.nn.functional.pairwise_distance(ctx.f_a.detach().float().flatten(1), ctx.f_b.detach().float().flatten(1)).mean())
+    return {"total": float(total.detach()), "d_total": float(d_total.detach()), "scale": scale,
+            **{k: float(v) for k, v in terms.items()}}
+
+
+def test_bf16_autocast_and_channels_last_match_fp32():
+    data = tiny_recipe_data(method={"name": "mdi", "ngf": 8, "nef": 8, "ndf": 8, "n_blocks": 2,
+                                    "invariant_blocks": 3, "n_layers_d": 2})
+    ref = _one_step_terms(data)
+    cl = _one_step_terms(data, channels_last=True)
+    for k in ref:  # the same maths in another memory layout: fp32 rounding only
+        assert cl[k] == pytest.approx(ref[k], rel=1e-4, abs=1e-5), k
+    bf = _one_step_terms(data, precision="bf16", channels_last=True)
+    # bf16 keeps 8 mantissa bits. Stated tolerance: 5 % relative (0.02 absolute for terms near zero); the
+    # triplet hinge is a difference of two feature distances, so its error is bounded relative to those
+    # distances (2 % of their scale), and the total inherits it.
+    for k in ref:
+        if k.startswith("triplet_divs") or k == "total":
+            assert abs(bf[k] - ref[k]) <= 0.02 * ref["scale"] + 0.05 * abs(ref[k]), k
+        else:
+            assert bf[k] == pytest.approx(ref[k], rel=0.05, abs=0.02), k
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_process_ddp_on_cpu_matches_one_process_with_the_same_global_batch(tmp_path):
+    data = tiny_recipe_data()
+    data["losses"]["adversarial"] = {"weight": 1.0, "pool_size": 0}  # pools are per process; keep them out
+    data["train"] = {**data["train"], "epochs": 1, "decay_epochs": 0, "checkpoint_every": 100}
+    single = dict(data, train={**data["train"], "batch_size": 2})
+    _, run_single = _train(tmp_path, "single", single)
+
+    ddp = dict(data, train={**data["train"], "batch_size": 1})
+    recipe_file = tmp_path / "ddp.yaml"
+    recipe_file.write_text(yaml.safe_dump(ddp))
+    run_ddp = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
+           f"--master_port={_free_port()}", "-m", "domadapt", "fit", str(recipe_file), "--out", str(run_ddp),
+           "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    a = load_checkpoint(run_single / "checkpoints" / "last.pt")
+    b = load_checkpoint(run_ddp / "checkpoints" / "last.pt")
+    assert a["steps_per_epoch"] == b["steps_per_epoch"] == 6
+    # Adam moves every weight by at most about lr a step whatever its gradient, and conv biases in front of
+    # instance norm have a true gradient of zero (rounding noise only), so weights can only be compared to
+    # 2 * lr * steps here; the gradient-level test below is the exact check.
+    init = build_method(parse_recipe(single)).state_dict()
+    for k, v in a["method"].items():
+        assert (v - b["method"][k]).abs().max() <= 2 * 2e-4 * 6, k
+    assert any(not torch.equal(v, init[k]) for k, v in b["method"].items())
+
+
+def _ddp_gradients(rank: int, world: int, init_file: str, out_dir: str) -> None:
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world)
+    recipe = parse_recipe(tiny_recipe_data())
+    method = build_method(recipe)
+    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+    for _, _, loss in losses:
+        for pool in getattr(loss, "pools", {}).values():
+            pool.size = 0
+    gen = torch.nn.parallel.DistributedDataParallel(GeneratorStep(method, losses))
+    g = torch.Generator().manual_seed(0)
+    x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    for p in method.D_A.parameters():
+        p.requires_grad_(False)
+    for p in method.D_B.parameters():
+        p.requires_grad_(False)
+    total, _, _ = gen(x_a[rank:rank + 1], x_b[rank:rank + 1])
+    total.backward()
+    grads = {n: p.grad.clone() for n, p in gen.module.named_parameters()}
+    torch.save(grads, Path(out_dir) / f"grads{rank}.pt")
+    dist.destroy_process_group()
+
+
+def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
+    torch.multiprocessing.spawn(_ddp_gradients, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2)
+    recipe = parse_recipe(tiny_recipe_data())
+    method = build_method(recipe)
+    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+    gen = GeneratorStep(method, losses)
+    g = torch.Generator().manual_seed(0)
+    x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    total, _, _ = gen(x_a, x_b)
+    total.backward()
+    # Biases in front of instance norm have a true gradient of zero (rounding noise only), so differences are
+    # measured against the largest gradient of the whole model.
+    scale = max(float(p.grad.abs().max()) for p in gen.parameters())
+    for rank in (0, 1):
+        grads = torch.load(tmp_path / f"grads{rank}.pt", weights_only=True)
+        for n, p in gen.named_parameters():
+            assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
