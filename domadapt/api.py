@@ -135,7 +135,14 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         prepare_run_dir(run_dir, recipe, resume=resume, force=force)
     trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console)
     t0 = time.perf_counter()
-    method = trainer.fit()
+    try:
+        method = trainer.fit()
+    except BaseException:
+        # A run that failed while setting up (missing data, bad device) leaves no half-made run directory
+        # behind; one that trained for a while keeps its logs and last good checkpoint.
+        if rank == 0 and not resume and not (run_dir / "metrics.jsonl").exists():
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
     train_seconds = time.perf_counter() - t0
     result, task_seconds = None, 0.0
     if recipe.task is not None and rank == 0:

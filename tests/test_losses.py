@@ -46,30 +46,30 @@ def t(values):
 REF_A = t([[0, 0, 0, 0], [1, 1, 1, 1]])
 OUT_A = t([[1, 0, 0, 0], [1, 1, 1, 3]])  # |diff| sums to 1 + 2 = 3 over 8 pixels -> 0.375
 REF_B = t([[0.5, 0.5, 0.5, 0.5], [0, 0, 0, 0]])
-OUT_B = t([[0.5, 0.5, 0.5, 0.5], [-1, 1, -1, 1]])  # |diff| sums to 4 over 8 pixels -> 0.5
+OUT_B = t([[0.5, 0.5, 0.5, 0.5], [-1, 1, -1, 3]])  # |diff| sums to 6 over 8 pixels -> 0.75 (not the MSE)
 
 
 def test_cycle_loss_is_mean_l1_of_the_round_trip():
     out = CycleLoss()(ctx(x_a=REF_A, x_aba=OUT_A, x_b=REF_B, x_bab=OUT_B))
     assert set(out) == {"A", "B"}
     assert out["A"].item() == pytest.approx(3 / 8)
-    assert out["B"].item() == pytest.approx(4 / 8)
+    assert out["B"].item() == pytest.approx(6 / 8)
 
 
 def test_identity_loss_is_mean_l1_of_the_identity_output():
     out = IdentityLoss()(ctx(x_a=REF_A, x_aa=OUT_A, x_b=REF_B, x_bb=OUT_B))
     assert out["A"].item() == pytest.approx(0.375)
-    assert out["B"].item() == pytest.approx(0.5)
+    assert out["B"].item() == pytest.approx(0.75)
     # Swapping the directions swaps the terms: each direction reads its own domain's tensors only.
     out = IdentityLoss()(ctx(x_a=REF_B, x_aa=OUT_B, x_b=REF_A, x_bb=OUT_A))
-    assert out["A"].item() == pytest.approx(0.5)
+    assert out["A"].item() == pytest.approx(0.75)
     assert out["B"].item() == pytest.approx(0.375)
 
 
 def test_domain_loss_is_mean_l1_between_invariant_images():
     out = DomainLoss()(ctx(y_a=REF_A, y_ab=OUT_A, y_b=REF_B, y_ba=OUT_B))
     assert out["A"].item() == pytest.approx(0.375)
-    assert out["B"].item() == pytest.approx(0.5)
+    assert out["B"].item() == pytest.approx(0.75)
     zero = DomainLoss()(ctx(y_a=REF_A, y_ab=REF_A.clone(), y_b=OUT_B, y_ba=OUT_B.clone()))
     assert zero["A"].item() == 0.0 and zero["B"].item() == 0.0
 
@@ -346,12 +346,21 @@ def test_image_pool_fills_then_returns_new_or_previously_seen_images():
         for new, got in zip(batch, out):
             value = float(got[0, 0, 0])
             assert torch.equal(got, torch.full_like(got, value))
-            if value == float(new[0, 0, 0]):
+        stored_before = sorted(float(v) for v in torch.cat(pool.images)[:, 0, 0, 0]) if step == 1 else stored
+        stored = sorted(float(v) for v in torch.cat(pool.images)[:, 0, 0, 0])
+        for new, got in zip(batch, out):
+            value, new_value = float(got[0, 0, 0]), float(new[0, 0, 0])
+            assert torch.equal(got, torch.full_like(got, value))
+            if value == new_value:
                 returned_new += 1
             else:
                 assert value in seen  # a stored image seen before, never anything else
                 returned_old += 1
-            seen.add(float(new[0, 0, 0]))
+                # The returned image leaves the pool and the new one takes its place.
+                stored_before.remove(value)
+                stored_before.append(new_value)
+            seen.add(new_value)
+        assert sorted(stored_before) == stored
         assert len(pool.images) == 3
     # Probability 1/2 each way: over 80 draws both branches happen about half the time.
     assert returned_new + returned_old == 80
