@@ -308,9 +308,9 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sizes", nargs="+", default=DEFAULT_SIZES, type=parse_size,
+    ap.add_argument("--sizes", nargs="+", default=None, type=parse_size,
                     help="SIZE:CHANNELS:BATCH[:key=val,...] with MDI net options; no options = full-size nets "
-                         "(ngf=nef=ndf=64, 9+9 blocks, 3-layer D)")
+                         f"(ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: {' '.join(DEFAULT_SIZES)}")
     ap.add_argument("--modes", nargs="+", default=["released", "fast"], choices=["released", "fast"])
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
     ap.add_argument("--warmup", type=int, default=2)
@@ -321,6 +321,7 @@ def main(argv=None):
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     args.threads = args.threads or len(os.sched_getaffinity(0))
+    args.sizes = args.sizes or [parse_size(text) for text in DEFAULT_SIZES]
     if args.worker:
         return worker_main(args)
     import torch

@@ -15,13 +15,14 @@ Bounds are declared on a field with :func:`bounded`::
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from typing import Any, Literal, Union
 
 from .errors import RecipeError
 
-__all__ = ["bounded", "build", "to_dict", "field_names"]
+__all__ = ["bounded", "build", "convert", "to_dict", "field_names"]
 
 
 def bounded(default: Any = dataclasses.MISSING, *, min: float | None = None, max: float | None = None,
@@ -116,9 +117,22 @@ def _convert(value: Any, tp: Any, path: str, source: str | None) -> Any:
     raise TypeError(f"unsupported config type {tp!r} at {path}")  # a programming error, not user input
 
 
+def convert(value: Any, tp: Any, path: str, source: str | None = None) -> Any:
+    """Convert one plain value to the type ``tp`` (as a config field of that type would).
+
+    Raises:
+        RecipeError: naming ``path`` when the value does not fit.
+    """
+    value = _convert(value, tp, path, source)
+    _check_bounds(value, {}, path, source)
+    return value
+
+
 def _check_bounds(value: Any, meta: typing.Mapping[str, Any], path: str, source: str | None) -> None:
     if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
         return
+    if not math.isfinite(value):
+        raise RecipeError(f"{value!r} is not a finite number", path, source)
     lo, hi = meta.get("min"), meta.get("max")
     if lo is not None:
         if meta.get("min_exclusive") and not value > lo:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -17,7 +18,7 @@ from typing import Any, Literal
 import yaml
 
 from . import registry
-from .config import bounded, build, to_dict
+from .config import bounded, build, convert, to_dict
 from .errors import PluginError, RecipeError
 
 __all__ = ["Recipe", "PluginSpec", "LossSpec", "DataConfig", "TrainConfig", "load_recipe", "parse_recipe",
@@ -176,21 +177,23 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
         if not isinstance(params, dict):
             raise RecipeError(f"expected a mapping of loss options, got {params!r}", path, source)
         params = dict(params)
-        weight = params.pop("weight", 1.0)
-        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or weight < 0:
-            raise RecipeError(f"expected a non-negative number, got {weight!r}", f"{path}.weight", source)
+        weight = convert(params.pop("weight", 1.0), float, f"{path}.weight", source)
+        if not math.isfinite(weight) or weight < 0:
+            raise RecipeError(f"expected a finite non-negative number, got {weight!r}", f"{path}.weight", source)
         losses.append(_resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name,
                                weight=float(weight)))
+    if losses and not getattr(method.cls, "trainable", True):
+        raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
+                          f"remove {', '.join(s.name for s in losses)}", "losses", source)
     produces = set(method.cls.produces())
     for spec in losses:
-        missing = [t for t in spec.cls.needs if t not in produces]
+        needs_for = getattr(spec.cls, "needs_for", None)
+        needs = needs_for(spec.config) if needs_for else getattr(spec.cls, "needs", ())
+        missing = [t for t in needs if t not in produces]
         if missing:
             raise RecipeError(
                 f"loss {spec.name!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
                 f"(it produces: {', '.join(sorted(produces)) or 'nothing'})", f"losses.{spec.name}", source)
-    if losses and not getattr(method.cls, "trainable", True):
-        raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
-                          f"remove {', '.join(s.name for s in losses)}", "losses", source)
     task = _resolve("tasks", raw.task, "task", source) if raw.task is not None else None
     train = build(TrainConfig, raw.train, "train", source)
     return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, source=src, target=tgt, method=method,

@@ -332,22 +332,22 @@ def _images(n, seed):
     return [torch.full((1, 1, 2, 2), float(seed * 1000 + i)) for i in range(n)]
 
 
+def _pool_values(pool):
+    return sorted(float(v) for v in torch.cat(pool.images)[:, 0, 0, 0])
+
+
 def test_image_pool_fills_then_returns_new_or_previously_seen_images():
     pool = ImagePool(3, seed=7)
     first = torch.cat(_images(3, 0))
     assert torch.equal(pool.query(first), first)  # filling: every image comes back as it is
-    assert len(pool.images) == 3
-    seen = {float(v) for v in first[:, 0, 0, 0]}
+    assert _pool_values(pool) == [0.0, 1.0, 2.0]
+    seen = {0.0, 1.0, 2.0}
     returned_new = returned_old = 0
     for step in range(1, 41):
+        expected_pool = _pool_values(pool)
         batch = torch.cat(_images(2, step))
         out = pool.query(batch)
         assert out.shape == batch.shape
-        for new, got in zip(batch, out):
-            value = float(got[0, 0, 0])
-            assert torch.equal(got, torch.full_like(got, value))
-        stored_before = sorted(float(v) for v in torch.cat(pool.images)[:, 0, 0, 0]) if step == 1 else stored
-        stored = sorted(float(v) for v in torch.cat(pool.images)[:, 0, 0, 0])
         for new, got in zip(batch, out):
             value, new_value = float(got[0, 0, 0]), float(new[0, 0, 0])
             assert torch.equal(got, torch.full_like(got, value))
@@ -357,11 +357,10 @@ def test_image_pool_fills_then_returns_new_or_previously_seen_images():
                 assert value in seen  # a stored image seen before, never anything else
                 returned_old += 1
                 # The returned image leaves the pool and the new one takes its place.
-                stored_before.remove(value)
-                stored_before.append(new_value)
+                expected_pool.remove(value)
+                expected_pool.append(new_value)
             seen.add(new_value)
-        assert sorted(stored_before) == stored
-        assert len(pool.images) == 3
+        assert _pool_values(pool) == sorted(expected_pool)
     # Probability 1/2 each way: over 80 draws both branches happen about half the time.
     assert returned_new + returned_old == 80
     assert 20 <= returned_old <= 60

@@ -220,7 +220,7 @@ def test_method_without_name():
 def test_loss_weight_must_be_a_non_negative_number(weight):
     e = parse_error(tiny_recipe_data(losses={"cycle": {"weight": weight}}))
     assert e.path == "losses.cycle.weight"
-    assert "non-negative" in str(e)
+    assert "non-negative" in str(e) or "expected a number" in str(e)
 
 
 def test_loss_weight_zero_is_accepted():
@@ -295,6 +295,27 @@ def test_identity_method_takes_no_losses_and_no_options():
     assert r.method.name == "identity" and r.method.config is None and r.losses == []
     e = parse_error(tiny_recipe_data(method={"name": "identity", "ngf": 4}, losses={}))
     assert e.path == "method" and "takes no options" in str(e)
+
+
+class PixelMeanLoss:
+    """A loss whose needs every method produces (only the inputs)."""
+
+    needs = ("x_a", "x_b")
+
+
+@pytest.fixture()
+def pixel_mean_loss():
+    registry.register("losses", "pixel_mean", PixelMeanLoss)
+    yield
+    registry.refresh(registrations=True)
+
+
+def test_untrainable_method_rejects_a_loss_it_could_feed(pixel_mean_loss):
+    # With a loss whose needs the identity method does produce, the "nothing to train" check is what fires.
+    assert parse_recipe(tiny_recipe_data(losses={"pixel_mean": {}})).losses[0].name == "pixel_mean"
+    e = parse_error(tiny_recipe_data(method={"name": "identity"}, losses={"pixel_mean": {"weight": 2}}))
+    assert e.path == "losses"
+    assert "'identity'" in str(e) and "nothing to train" in str(e) and "pixel_mean" in str(e)
 
 
 # --------------------------------------------------------------------------------------------- round trip
@@ -400,14 +421,16 @@ def test_yaml_exponent_float_is_accepted(tmp_path):
     assert loss(r, "triplet_divs").config.margin == 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: a loss weight skips the typed float conversion, so the YAML "
-                                       "1.1 string '1e-1' is rejected although train.lr accepts '2e-4'")
 def test_yaml_exponent_loss_weight_is_accepted():
     r = parse_recipe(apply_overrides(tiny_recipe_data(), ["losses.cycle.weight=1e-1"]))
     assert loss(r, "cycle").weight == 0.1
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: NaN passes the 'weight < 0' check and becomes a loss weight")
 def test_nan_loss_weight_is_rejected():
     e = override_error(["losses.cycle.weight=.nan"])
     assert e.path == "losses.cycle.weight"
+
+
+@pytest.mark.parametrize("override", ["train.beta1=.nan", "losses.triplet_divs.margin=.nan"])
+def test_nan_is_rejected_by_bounds(override):
+    assert "not a finite number" in str(override_error([override]))

@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from ..config import bounded
 from ..train.pool import ImagePool
@@ -45,6 +46,11 @@ class AdversarialLoss(ConstraintLoss):
         pool_size: int = bounded(50, min=0)
         identity_fakes: float = bounded(0.0, min=0.0)
 
+    @classmethod
+    def needs_for(cls, config):
+        extra = ("x_aa", "x_bb") if config is not None and config.identity_fakes > 0 else ()
+        return cls.needs + extra
+
     def __init__(self, config: Any = None):
         super().__init__(config)
         size = self.config.pool_size
@@ -62,13 +68,15 @@ class AdversarialLoss(ConstraintLoss):
 
     def _d_term(self, net, real, fakes) -> torch.Tensor:
         mode = self.config.mode
-        fake = torch.cat(fakes)
-        # Real and fake go through the net in one batch: instance norm is per sample, so this changes nothing
-        # but the speed.
-        pred = net(torch.cat([real, fake.to(real.dtype)]))
-        pred_real, pred_fake = pred[: real.shape[0]], pred[real.shape[0]:]
-        loss = gan_loss(pred_real, True, mode)
-        for chunk in pred_fake.split([f.shape[0] for f in fakes]):
+        if any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in net.modules()):
+            # Batch statistics would mix real and fake: one call each, as in the official code.
+            preds = [net(real)] + [net(f.to(real.dtype)) for f in fakes]
+        else:
+            # Instance norm is per sample, so one batched call changes nothing but the speed.
+            pred = net(torch.cat([real] + [f.to(real.dtype) for f in fakes]))
+            preds = list(pred.split([real.shape[0]] + [f.shape[0] for f in fakes]))
+        loss = gan_loss(preds[0], True, mode)
+        for chunk in preds[1:]:
             loss = loss + gan_loss(chunk, False, mode)
         return 0.5 * loss
 

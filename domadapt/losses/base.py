@@ -36,6 +36,11 @@ class ConstraintLoss(nn.Module):
         super().__init__()
         self.config = config if config is not None or self.Config is None else self.Config()
 
+    @classmethod
+    def needs_for(cls, config: Any) -> tuple[str, ...]:
+        """The tensors this loss needs with the given options (``needs`` unless an option adds some)."""
+        return cls.needs
+
     def forward(self, ctx: Any) -> dict[str, torch.Tensor]:  # pragma: no cover - interface
         raise NotImplementedError
 

@@ -8,7 +8,7 @@ notation: ``G_B`` *produces* domain B). The translation of ``X_A`` into B is ``X
 both directions; which terms are used, and their weights, is the recipe's ``losses``.
 
 Both domains go through ``M`` in one batch (``M`` is shared and instance norm is per sample, so the result is the
-same as two calls); each tensor is computed only when a loss in the recipe reads it.
+same as two calls; with ``norm: batch`` they go separately); each tensor is computed only when a loss in the recipe reads it.
 """
 
 from __future__ import annotations
@@ -29,17 +29,23 @@ class MDIContext(Context):
     """Tensors of one MDI step, in the paper's notation (lower case): ``y_a = M(x_a)`` with halfway feature
     ``f_a``; ``x_ab = G_B(y_a)``; ``y_ab, f_ab = M(x_ab)``; ``x_aba = G_A(y_ab)``; identity ``x_aa = G_A(y_a)``."""
 
-    @functools.cached_property
-    def _real(self) -> tuple[torch.Tensor, ...]:
-        y, f = self.method.M(torch.cat([self.x_a, self.x_b]))
-        n = self.x_a.shape[0]
+    def _invariant_pair(self, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        M = self.method.M
+        if self.method.config.norm == "batch":
+            # Batch statistics would mix the domains: keep them apart as the released code does.
+            (y1, f1), (y2, f2) = M(first), M(second)
+            return y1, y2, f1, f2
+        y, f = M(torch.cat([first, second]))
+        n = first.shape[0]
         return y[:n], y[n:], f[:n], f[n:]
 
     @functools.cached_property
+    def _real(self) -> tuple[torch.Tensor, ...]:
+        return self._invariant_pair(self.x_a, self.x_b)
+
+    @functools.cached_property
     def _fake(self) -> tuple[torch.Tensor, ...]:
-        y, f = self.method.M(torch.cat([self.x_ab, self.x_ba]))
-        n = self.x_ab.shape[0]
-        return y[:n], y[n:], f[:n], f[n:]
+        return self._invariant_pair(self.x_ab, self.x_ba)
 
     @functools.cached_property
     def y_a(self) -> torch.Tensor:
