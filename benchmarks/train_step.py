@@ -1,16 +1,11 @@
 #!/usr/bin/env python
 """MDI training-step benchmark: throughput (image pairs/s), peak memory and FLOPs, `released` vs `fast` mode.
 
-released: fp32 eager, contiguous tensors, and every forward pass the released MDII code runs each step (the
-    identity outputs x_aa, x_bb and M on them too, joined to the loss with weight 0 so their backward runs as well).
-    Unlike the released code, M still sees A and B in one batch (the library's batching is kept).
-fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP bf16, else fp16 with a grad scaler), channels_last
-    nets and inputs, and only the forward passes the paper's losses read (the lazy context does that itself).
-
-Both use the paper's losses (lsgan adversarial 1, cycle 10, domain 1, ssim_disc 0.1, triplet_divs 0.1) and the
-trainer's step: G update with the discriminators frozen, then the D update, Adam(2e-4, 0.5, 0.999). Inputs are
-random tensors in [-1, 1], not images. Each (size, mode) runs in a fresh subprocess so that the peak RSS
-(ru_maxrss, a process-wide high-water mark) belongs to that configuration alone.
+released: fp32 eager, contiguous, plus the released MDII code's extra forward passes (x_aa, x_bb and M on them,
+    in the loss with weight 0 so their backward runs too); M still sees A and B in one batch, unlike that code.
+fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), channels_last, only the passes the losses read.
+Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
+tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
 """
 
 from __future__ import annotations
@@ -40,9 +35,10 @@ def parse_size(text: str) -> dict:
     parts = text.split(":")
     if len(parts) < 3:
         raise argparse.ArgumentTypeError(f"size {text!r} is not SIZE:CHANNELS:BATCH[:key=val,...]")
+    import yaml  # option values as YAML scalars: 32, 0.02, instance
     nets = dict(kv.split("=", 1) for kv in parts[3].split(",") if kv) if len(parts) > 3 else {}
     return {"size": int(parts[0]), "channels": int(parts[1]), "batch": int(parts[2]),
-            "nets": {k: int(v) for k, v in nets.items()}, "spec": text}
+            "nets": {k: yaml.safe_load(v) for k, v in nets.items()}, "spec": text}
 
 
 def cpu_model() -> str:
@@ -53,26 +49,21 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def rss_kib() -> int:
+def rss_kib() -> int:  # the current RSS
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
-
-
-def peak_kib() -> int:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
 
 
 # --------------------------------------------------------------------------------------------- workers
 def setup_torch(args):
     import torch
-    torch.set_num_threads(args.threads)
     from domadapt.train.precision import resolve_device
+    torch.set_num_threads(args.threads)
     return torch, resolve_device(args.device)
 
 
 def sync(torch, device):
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
+    return torch.cuda.synchronize(device) if device.type == "cuda" else None
 
 
 def step_worker(args, cfg: dict, mode: str) -> dict:
@@ -158,7 +149,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     wall = time.perf_counter() - t_all
     out = {"size": cfg["spec"], "mode": mode, "precision": precision.name, "layout": "channels_last" if fast
            else "contiguous", "steps": n_steps, "batch": b, "median_s": statistics.median(times),
-           "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss, "peak_rss_kib": peak_kib()}
+           "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
+           "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}  # KiB on Linux
     out["growth_rss_kib"] = out["peak_rss_kib"] - base_rss
     out["pairs_per_s"] = b / out["mean_s"]
     if device.type == "cuda":
@@ -218,9 +210,10 @@ def conv_worker(args) -> dict:
             sync(torch, device)
             if i >= 3:
                 times.append(time.perf_counter() - t0)
-        ms = statistics.median(times)
-        out[name] = {"gflop": counter.get_total_flops() / 1e9, "median_s": ms,
-                     "tflop_per_s": counter.get_total_flops() / ms / 1e12}
+        ms, best = statistics.median(times), min(times)
+        out[name] = {"gflop": counter.get_total_flops() / 1e9, "median_s": ms, "best_s": best,
+                     "tflop_per_s": counter.get_total_flops() / ms / 1e12,
+                     "best_tflop_per_s": counter.get_total_flops() / best / 1e12}
     return out
 
 
@@ -247,12 +240,20 @@ def gb(kib: float) -> str:
     return f"{kib * 1024 / 1e9:.2f} GB"
 
 
+def short(spec: str) -> str:
+    return ":".join(spec.split(":")[:3]) + (" (own nets)" if spec.count(":") > 2 else "")
+
+
+def peak_bytes(r: dict) -> float:
+    return r.get("cuda_peak_bytes", r["peak_rss_kib"] * 1024)
+
+
 def report(header: dict, conv: dict, results: list[dict]) -> None:
     try:
         from rich.console import Console
         from rich.table import Table
-    except ImportError:  # plain text fallback
-        Console = Table = None
+    except ImportError:  # plain text
+        Table = None
     cols = ["size:ch:batch", "mode", "precision / layout", "pairs/s", "s/step med", "s/step mean", "GFLOP/step",
             "GFLOP/s", "peak growth", "peak abs"]
     rows = []
@@ -263,7 +264,7 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         cuda = "cuda_peak_bytes" in r
         growth = f"{r['cuda_growth_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["growth_rss_kib"])
         peak = f"{r['cuda_peak_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["peak_rss_kib"])
-        rows.append([r["size"].split(":ngf")[0] + (" (digits nets)" if ":" in r["size"][6:] else ""), r["mode"],
+        rows.append([short(r["size"]), r["mode"],
                      f"{r['precision']} / {r['layout']}", f"{r['pairs_per_s']:.3f}", f"{r['median_s']:.3f}",
                      f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}", f"{r['gflop_per_s']:.1f}", growth, peak])
     rows.append(["128:3:1", "QUOTED ref: released MDII", "fp32 (not measured here)", f"{REFERENCE['pairs_per_s']}",
@@ -271,8 +272,9 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
                  f"{REFERENCE['gflop_per_step'] / REFERENCE['s_per_step']:.0f}", "", f"{REFERENCE['peak_gb']} GB"])
     rows.append(["128:3:1", "QUOTED target: fast", "(not measured here)", f">= {TARGET['pairs_per_s']:.2f}", "", "",
                  "", "", "", f"< {TARGET['peak_gb']} GB"])
-    conv_line = "; ".join(f"{k}: {v['tflop_per_s']:.2f} TFLOP/s ({v['median_s'] * 1e3:.1f} ms, {v['gflop']:.2f} GFLOP)"
-                          for k, v in conv.items())
+    by = {(r["size"], r["mode"]): r for r in results if "error" not in r}
+    conv_line = "; ".join(f"{k}: {v['tflop_per_s']:.2f} TFLOP/s at the median {v['median_s'] * 1e3:.1f} ms, best "
+                          f"{v['best_tflop_per_s']:.2f} ({v['gflop']:.2f} GFLOP)" for k, v in conv.items())
     if Table:
         table = Table(title="MDI training step (G + D update), random inputs in [-1, 1]")
         for c in cols:
@@ -285,22 +287,24 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         for row in rows:
             print("\t".join(row))
     print("peak growth = peak RSS during warm-up + timed steps minus RSS right after the nets and optimisers were "
-          "built (* = CUDA max_memory_allocated)")
+          "built (* = CUDA max_memory_allocated); pairs/s = batch / mean s/step; released keeps the library's "
+          "batching of A and B through M (the released code calls M on each)")
+    print("own nets: " + "; ".join(f"{short(c)} = {c.split(':', 3)[3]}" for c in sorted({r['size'] for r in by.values()})
+                                   if c.count(":") > 2))
     print(f"standalone conv 64->64 3x3 on (2,64,128,128), forward+backward: {conv_line}")
-    by = {(r["size"], r["mode"]): r for r in results if "error" not in r}
     for (size, mode), r in by.items():
         rel = by.get((size, "released"))
         if mode == "fast" and rel:
-            print(f"[{size.split(':ngf')[0]}] fast vs released: {r['pairs_per_s'] / rel['pairs_per_s']:.2f}x "
-                  f"pairs/s, {r['peak_rss_kib'] / rel['peak_rss_kib']:.2f}x peak RSS, "
+            print(f"[{short(size)}] fast vs released: {r['pairs_per_s'] / rel['pairs_per_s']:.2f}x "
+                  f"pairs/s, {peak_bytes(r) / peak_bytes(rel):.2f}x peak memory, "
                   f"{r['gflop_per_step'] / rel['gflop_per_step']:.2f}x FLOPs")
-        if size.startswith("128:") and mode == "fast":
+        if size == "128:3:1" and mode == "fast":
             print(f"[{size}] fast vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
-                  f"(target >= 3x), peak {gb(r['peak_rss_kib'])} (target < {TARGET['peak_gb']} GB)")
+                  f"(target >= 3x), peak {peak_bytes(r) / 1e9:.2f} GB (target < {TARGET['peak_gb']} GB)")
         p = r.get("profile")
         if p:
             top = ", ".join(f"{e['op']} {e['share']:.0%}" for e in p["top"])
-            print(f"[{size.split(':ngf')[0]} {mode}] profile of one step ({p['total_self_ms'] / 1e3:.2f} s self CPU): "
+            print(f"[{short(size)} {mode}] profile of one step ({p['total_self_ms'] / 1e3:.2f} s self CPU): "
                   f"convs {p['conv_share']:.0%}, outside convs {1 - p['conv_share']:.0%} (dtype/layout copies "
                   f"{p['copy_share']:.0%}, reflection pad {p['pad_share']:.0%}, norms {p['norm_share']:.0%}); "
                   f"top 8 by self CPU: {top}")

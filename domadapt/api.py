@@ -133,9 +133,9 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
     rank = int(os.environ.get("RANK", "0"))
     if rank == 0:
         prepare_run_dir(run_dir, recipe, resume=resume, force=force)
-    trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console)
     t0 = time.perf_counter()
     try:
+        trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console)
         method = trainer.fit()
     except BaseException:
         # A run that failed while setting up (missing data, bad device) leaves no half-made run directory

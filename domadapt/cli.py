@@ -40,7 +40,7 @@ def _friendly(fn):
             err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False, soft_wrap=True)
             raise typer.Exit(1) from None
         except KeyboardInterrupt:
-            err_console.print("interrupted; the last checkpoint is kept (resume with --resume)")
+            err_console.print("interrupted; a run that wrote a checkpoint keeps it (continue with --resume)")
             raise typer.Exit(130) from None
         except (typer.Exit, typer.Abort):
             raise

@@ -39,7 +39,7 @@ class DataConfig:
     image_size: int = bounded(128, min=8)
     load_size: int | None = None
     flip: bool = True
-    channels: int = bounded(3, min=1, max=4)
+    channels: int = bounded(3, min=1, max=3)
 
     def check(self) -> None:
         if self.load_size is not None and self.load_size < self.image_size:
@@ -50,7 +50,7 @@ class DataConfig:
 class TrainConfig:
     """The invariance learner's optimisation, after CycleGAN: Adam(2e-4, 0.5), constant then linear decay."""
 
-    epochs: int = bounded(200, min=0, doc="total epochs (constant + decay)")
+    epochs: int = bounded(200, min=1, doc="total epochs (constant + decay)")
     decay_epochs: int = bounded(100, min=0, doc="the last epochs over which the learning rate decays linearly")
     steps_per_epoch: int | None = bounded(None, min=1, doc="steps in one epoch; default max(|A|, |B|) / batch")
     batch_size: int = bounded(1, min=1)
@@ -173,7 +173,7 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
     losses = []
     for loss_name, params in raw.losses.items():
         path = f"losses.{loss_name}"
-        params = {} if params is None else params
+        params = {} if params is None else params  # `identity:` with no options: its defaults
         if not isinstance(params, dict):
             raise RecipeError(f"expected a mapping of loss options, got {params!r}", path, source)
         params = dict(params)
@@ -194,6 +194,12 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
             raise RecipeError(
                 f"loss {spec.name!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
                 f"(it produces: {', '.join(sorted(produces)) or 'nothing'})", f"losses.{spec.name}", source)
+    check_data = getattr(method.cls, "check_data", None)
+    if check_data is not None:
+        try:
+            check_data(data_cfg, method.config)
+        except ValueError as exc:
+            raise RecipeError(f"{exc} (method {method.name!r})", "data.image_size", source) from None
     task = _resolve("tasks", raw.task, "task", source) if raw.task is not None else None
     train = build(TrainConfig, raw.train, "train", source)
     return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, source=src, target=tgt, method=method,

@@ -78,7 +78,7 @@ def test_recipes_check_reports_the_key_path(recipe_file):
            "accepted keys")
     _fails(runner.invoke(app, ["recipes", "check", str(recipe_file), "--set", "losses.adversarial.mode=wgan"]),
            "losses.adversarial.mode", "'lsgan'")
-    _fails(runner.invoke(app, ["recipes", "check", str(recipe_file), "--set", "method={name: cyclegan, ngf: 4}"]),
+    _fails(runner.invoke(app, ["recipes", "check", str(recipe_file), "--set", "method={name: cyclegan, ngf: 4, n_layers_d: 2}"]),
            "domain", "cyclegan")
 
 

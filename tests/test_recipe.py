@@ -280,7 +280,7 @@ def test_loss_the_method_cannot_feed_is_rejected_naming_both():
 
 
 def test_cyclegan_takes_the_image_level_losses():
-    cyclegan = {"name": "cyclegan", "ngf": 4, "translate": "source"}
+    cyclegan = {"name": "cyclegan", "ngf": 4, "n_layers_d": 2, "translate": "source"}
     r = parse_recipe(tiny_recipe_data(method=cyclegan, losses={"adversarial": {}, "cycle": {"weight": 10},
                                                                 "identity": {"weight": 5}}))
     assert r.method.name == "cyclegan" and r.method.config.translate == "source"
@@ -326,7 +326,7 @@ def test_untrainable_method_rejects_a_loss_it_could_feed(pixel_mean_loss):
     apply_overrides(tiny_recipe_data(), ["losses.triplet_divs.distance=last_axis", "train.lr=1e-3",
                                          "losses.adversarial.identity_fakes=0.5", "data.load_size=null"]),
     tiny_recipe_data(method={"name": "identity"}, losses={}),
-    tiny_recipe_data(method={"name": "cyclegan", "ngf": 4}, losses={"cycle": {"weight": 10}}),
+    tiny_recipe_data(method={"name": "cyclegan", "ngf": 4, "n_layers_d": 2}, losses={"cycle": {"weight": 10}}),
 ], ids=["tiny", "overridden", "identity", "cyclegan"])
 def test_dump_recipe_round_trip(data):
     r = parse_recipe(data)
@@ -434,3 +434,12 @@ def test_nan_loss_weight_is_rejected():
 @pytest.mark.parametrize("override", ["train.beta1=.nan", "losses.triplet_divs.margin=.nan"])
 def test_nan_is_rejected_by_bounds(override):
     assert "not a finite number" in str(override_error([override]))
+
+
+@pytest.mark.parametrize("override, needle", [
+    (["data.image_size=18", "data.load_size=18"], "multiple of 4"),
+    (["method.n_layers_d=3"], "at least 24"),
+])
+def test_image_sizes_the_gan_nets_cannot_take_are_rejected_at_load(override, needle):
+    e = override_error(override)
+    assert e.path == "data.image_size" and needle in str(e)

@@ -11,6 +11,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..errors import DataError
+
 __all__ = ["to_model_range", "from_model_range", "resize", "augment", "match_channels"]
 
 
@@ -33,7 +35,7 @@ def match_channels(x: torch.Tensor, channels: int) -> torch.Tensor:
         return x.expand(*x.shape[:-3], channels, *x.shape[-2:]).contiguous()
     if channels == 1:
         return x.mean(dim=-3, keepdim=True)
-    raise ValueError(f"cannot convert {c}-channel images to {channels} channels")
+    raise DataError(f"cannot convert {c}-channel images to {channels} channels; set data.channels to {c} or 1")
 
 
 def resize(x: torch.Tensor, size: int) -> torch.Tensor:

@@ -79,6 +79,10 @@ class Method(nn.Module):
         """The tensor names this method's context provides to losses."""
         return cls.Context.tensor_names()
 
+    @classmethod
+    def check_data(cls, data: Any, config: Any) -> None:
+        """Reject image sizes the nets cannot take (raise ``ValueError`` saying why); called at recipe load."""
+
     def context(self, x_a: torch.Tensor, x_b: torch.Tensor) -> Context:
         """The lazy context of one training step on a batch of each domain."""
         return self.Context(self, x_a, x_b)
@@ -102,6 +106,17 @@ class Method(nn.Module):
     def visuals(self, ctx: Context) -> list[torch.Tensor]:
         """Rows of the training-progress image grid (inputs first), each in [-1, 1] or [0, inf)."""
         return [ctx.x_a, ctx.x_b]
+
+
+def check_gan_image_size(size: int, n_layers_d: int) -> None:
+    """The ResNet generator halves twice and doubles twice (so a multiple of 4 comes back at its size), and
+    instance norm in the PatchGAN needs at least 2x2 maps after ``n_layers_d`` halvings and one 4x4 conv."""
+    if size % 4:
+        raise ValueError(f"image_size {size} is not a multiple of 4, which the ResNet generators need")
+    smallest = 3 * 2 ** n_layers_d
+    if size < smallest:
+        raise ValueError(f"image_size {size} is too small for a {n_layers_d}-layer PatchGAN discriminator "
+                         f"(at least {smallest}); lower method.n_layers_d or raise data.image_size")
 
 
 def check_domain(domain: str) -> str:

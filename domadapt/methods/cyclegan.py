@@ -17,7 +17,7 @@ import torch
 
 from ..config import bounded
 from ..nets import NLayerDiscriminator, ResnetGenerator, init_weights
-from .base import Context, Method, check_domain
+from .base import Context, Method, check_domain, check_gan_image_size
 
 
 @dataclass(eq=False)
@@ -73,6 +73,10 @@ class CycleGANMethod(Method):
         self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
         for net in (self.G_AB, self.G_BA, self.D_A, self.D_B):
             init_weights(net, "normal", c.init_gain)
+
+    @classmethod
+    def check_data(cls, data, config):
+        check_gan_image_size(data.image_size, config.n_layers_d)
 
     def generator_nets(self):
         return {"G_AB": self.G_AB, "G_BA": self.G_BA}

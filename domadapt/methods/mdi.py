@@ -21,7 +21,7 @@ import torch
 
 from ..config import bounded
 from ..nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
-from .base import Context, Method, check_domain
+from .base import Context, Method, check_domain, check_gan_image_size
 
 
 @dataclass(eq=False)
@@ -138,6 +138,10 @@ class MDIMethod(Method):
         self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
         for net in (self.M, self.G_A, self.G_B, self.D_A, self.D_B):
             init_weights(net, "normal", c.init_gain)
+
+    @classmethod
+    def check_data(cls, data, config):
+        check_gan_image_size(data.image_size, config.n_layers_d)
 
     def generator_nets(self):
         return {"M": self.M, "G_A": self.G_A, "G_B": self.G_B}
