@@ -4,6 +4,8 @@
 released: fp32 eager, contiguous, plus the released MDII code's extra forward passes (x_aa, x_bb and M on them,
     in the loss with weight 0 so their backward runs too); M still sees A and B in one batch, unlike that code.
 fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), channels_last, only the passes the losses read.
+fast_lowmem: fast plus activation checkpointing of the residual blocks (method.checkpoint: true); its FLOP count
+    includes the recomputed forward passes.
 Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
 tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
 """
@@ -22,7 +24,7 @@ import sys
 import time
 
 MARK = "@@RESULT "
-DEFAULT_SIZES = ["128:3:1", "32:1:16:ngf=32,nef=32,ndf=32,n_blocks=6,invariant_blocks=6,n_layers_d=2"]
+DEFAULT_SIZES = ["128:3:1", "32:1:16:recipe=recipes/digits_embedded.yaml"]
 PAPER_LOSSES = {"adversarial": {"weight": 1.0, "mode": "lsgan"}, "cycle": {"weight": 10.0},
                 "domain": {"weight": 1.0}, "ssim_disc": {"weight": 0.1}, "triplet_divs": {"weight": 0.1}}
 # Quoted in the issue for the released MDII code at 128x128, batch 1, fp32, on this machine: NOT measured here.
@@ -31,21 +33,26 @@ TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
 
 
 def parse_size(text: str) -> dict:
-    """SIZE:CHANNELS:BATCH[:key=val,...] (keys are MDI method options; none given means the full-size nets)."""
-    parts = text.split(":")
+    """SIZE:CHANNELS:BATCH[:key=val,...]: MDI method options, or recipe=PATH for a recipe's method section (plus
+    any key=val after it); none given means the full-size nets."""
+    import yaml  # option values as YAML scalars: 32, 0.02, instance
+    parts = text.split(":", 3)
     if len(parts) < 3:
         raise argparse.ArgumentTypeError(f"size {text!r} is not SIZE:CHANNELS:BATCH[:key=val,...]")
-    import yaml  # option values as YAML scalars: 32, 0.02, instance
-    nets = dict(kv.split("=", 1) for kv in parts[3].split(",") if kv) if len(parts) > 3 else {}
-    return {"size": int(parts[0]), "channels": int(parts[1]), "batch": int(parts[2]),
-            "nets": {k: yaml.safe_load(v) for k, v in nets.items()}, "spec": text}
+    nets = {}
+    for key, value in (kv.split("=", 1) for kv in (parts[3].split(",") if len(parts) > 3 else []) if kv):
+        if key == "recipe":
+            path = value if os.path.exists(value) else os.path.join(os.path.dirname(__file__), "..", value)
+            with open(path) as fh:
+                nets.update({k: v for k, v in yaml.safe_load(fh)["method"].items() if k != "name"})
+        else:
+            nets[key] = yaml.safe_load(value)
+    return {"size": int(parts[0]), "channels": int(parts[1]), "batch": int(parts[2]), "nets": nets, "spec": text}
 
 
 def cpu_model() -> str:
-    with contextlib.suppress(OSError):
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+    with contextlib.suppress(OSError), open("/proc/cpuinfo") as fh:
+        return next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name"))
     return platform.processor() or "unknown"
 
 
@@ -74,11 +81,11 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     from domadapt.train.precision import resolve_precision
     from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method
 
-    fast = mode == "fast"
+    fast = mode.startswith("fast")
     s, c, b = cfg["size"], cfg["channels"], cfg["batch"]
     shapes = {"name": "synthetic_shapes", "size": s, "count": 4, "channels": min(c, 3)}
     data = tiny_recipe_data(
-        method={"name": "mdi", **cfg["nets"]}, losses=PAPER_LOSSES,
+        method={"name": "mdi", **cfg["nets"], "checkpoint": mode == "fast_lowmem"}, losses=PAPER_LOSSES,
         data={"source": {**shapes, "domain": "A"}, "target": {**shapes, "domain": "B"}, "image_size": s,
               "channels": c, "flip": False},
         train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
@@ -103,7 +110,6 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
         base_cuda = torch.cuda.memory_allocated(device)
-
     g = torch.Generator().manual_seed(0)
     n_steps = args.steps or (5 if s >= 64 else 10)
     pairs = [tuple((torch.rand(b, c, s, s, generator=g) * 2 - 1).to(device).contiguous(memory_format=fmt)
@@ -147,9 +153,9 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         sync(torch, device)
         times.append(time.perf_counter() - t0)
     wall = time.perf_counter() - t_all
-    out = {"size": cfg["spec"], "mode": mode, "precision": precision.name, "layout": "channels_last" if fast
-           else "contiguous", "steps": n_steps, "batch": b, "median_s": statistics.median(times),
-           "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
+    out = {"size": cfg["spec"], "nets": cfg["nets"], "mode": mode, "precision": precision.name,
+           "layout": "channels_last" if fast else "contiguous", "steps": n_steps, "batch": b,
+           "median_s": statistics.median(times), "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
            "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}  # KiB on Linux
     out["growth_rss_kib"] = out["peak_rss_kib"] - base_rss
     out["pairs_per_s"] = b / out["mean_s"]
@@ -203,13 +209,13 @@ def conv_worker(args) -> dict:
         with FlopCounterMode(display=False) as counter:
             run()
         times = []
-        for i in range(3 + 10):
+        for _ in range(13):  # 3 warm-up calls, then 10 timed
             sync(torch, device)
             t0 = time.perf_counter()
             run()
             sync(torch, device)
-            if i >= 3:
-                times.append(time.perf_counter() - t0)
+            times.append(time.perf_counter() - t0)
+        times = times[3:]
         ms, best = statistics.median(times), min(times)
         out[name] = {"gflop": counter.get_total_flops() / 1e9, "median_s": ms, "best_s": best,
                      "tflop_per_s": counter.get_total_flops() / ms / 1e12,
@@ -236,12 +242,10 @@ def spawn(args, job: dict) -> dict:
     return json.loads(lines[-1][len(MARK):])
 
 
-def gb(kib: float) -> str:
-    return f"{kib * 1024 / 1e9:.2f} GB"
-
-
 def short(spec: str) -> str:
-    return ":".join(spec.split(":")[:3]) + (" (own nets)" if spec.count(":") > 2 else "")
+    nets = spec.split(":", 3)[3] if spec.count(":") > 2 else ""
+    name = os.path.basename(nets.split("recipe=")[1].split(",")[0]).rsplit(".", 1)[0] if "recipe=" in nets else "own"
+    return ":".join(spec.split(":")[:3]) + (f" ({name} nets)" if nets else " (full nets)")
 
 
 def peak_bytes(r: dict) -> float:
@@ -261,12 +265,12 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         if "error" in r:
             rows.append([r["cfg"]["spec"], r["mode"], "FAILED: " + r["error"]] + [""] * 7)
             continue
-        cuda = "cuda_peak_bytes" in r
-        growth = f"{r['cuda_growth_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["growth_rss_kib"])
-        peak = f"{r['cuda_peak_bytes'] / 1e9:.2f} GB*" if cuda else gb(r["peak_rss_kib"])
-        rows.append([short(r["size"]), r["mode"],
-                     f"{r['precision']} / {r['layout']}", f"{r['pairs_per_s']:.3f}", f"{r['median_s']:.3f}",
-                     f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}", f"{r['gflop_per_s']:.1f}", growth, peak])
+        star = "*" if "cuda_peak_bytes" in r else ""
+        growth = f"{r.get('cuda_growth_bytes', r['growth_rss_kib'] * 1024) / 1e9:.2f} GB{star}"
+        peak = f"{peak_bytes(r) / 1e9:.2f} GB{star}"
+        rows.append([short(r["size"]), r["mode"], f"{r['precision']} / {r['layout']}", f"{r['pairs_per_s']:.3f}",
+                     f"{r['median_s']:.3f}", f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}",
+                     f"{r['gflop_per_s']:.1f}", growth, peak])
     rows.append(["128:3:1", "QUOTED ref: released MDII", "fp32 (not measured here)", f"{REFERENCE['pairs_per_s']}",
                  f"~{REFERENCE['s_per_step']}", "", f"{REFERENCE['gflop_per_step']:.0f}",
                  f"{REFERENCE['gflop_per_step'] / REFERENCE['s_per_step']:.0f}", "", f"{REFERENCE['peak_gb']} GB"])
@@ -289,17 +293,17 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
     print("peak growth = peak RSS during warm-up + timed steps minus RSS right after the nets and optimisers were "
           "built (* = CUDA max_memory_allocated); pairs/s = batch / mean s/step; released keeps the library's "
           "batching of A and B through M (the released code calls M on each)")
-    print("own nets: " + "; ".join(f"{short(c)} = {c.split(':', 3)[3]}" for c in sorted({r['size'] for r in by.values()})
-                                   if c.count(":") > 2))
+    own = {short(r["size"]): r["nets"] for r in by.values() if r["size"].count(":") > 2}
+    print("nets: " + "; ".join(f"{k} = {v}" for k, v in own.items()) if own else "nets: full size only")
     print(f"standalone conv 64->64 3x3 on (2,64,128,128), forward+backward: {conv_line}")
     for (size, mode), r in by.items():
         rel = by.get((size, "released"))
-        if mode == "fast" and rel:
-            print(f"[{short(size)}] fast vs released: {r['pairs_per_s'] / rel['pairs_per_s']:.2f}x "
+        if mode.startswith("fast") and rel:
+            print(f"[{short(size)}] {mode} vs released: {r['pairs_per_s'] / rel['pairs_per_s']:.2f}x "
                   f"pairs/s, {peak_bytes(r) / peak_bytes(rel):.2f}x peak memory, "
                   f"{r['gflop_per_step'] / rel['gflop_per_step']:.2f}x FLOPs")
-        if size == "128:3:1" and mode == "fast":
-            print(f"[{size}] fast vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
+        if size == "128:3:1" and mode.startswith("fast"):
+            print(f"[{size}] {mode} vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
                   f"(target >= 3x), peak {peak_bytes(r) / 1e9:.2f} GB (target < {TARGET['peak_gb']} GB)")
         p = r.get("profile")
         if p:
@@ -313,9 +317,12 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", nargs="+", default=None, type=parse_size,
-                    help="SIZE:CHANNELS:BATCH[:key=val,...] with MDI net options; no options = full-size nets "
-                         f"(ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: {' '.join(DEFAULT_SIZES)}")
-    ap.add_argument("--modes", nargs="+", default=["released", "fast"], choices=["released", "fast"])
+                    help="SIZE:CHANNELS:BATCH[:key=val,...] with MDI net options or recipe=PATH (its method "
+                         "section); no options = full-size nets (ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: "
+                         f"{' '.join(DEFAULT_SIZES)}")
+    ap.add_argument("--modes", nargs="+", default=["released", "fast", "fast_lowmem"],
+                    choices=["released", "fast", "fast_lowmem"],
+                    help="fast_lowmem = fast + activation checkpointing of the residual blocks")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--device", default="auto", choices=["cpu", "cuda", "auto"])
@@ -325,9 +332,9 @@ def main(argv=None):
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     args.threads = args.threads or len(os.sched_getaffinity(0))
-    args.sizes = args.sizes or [parse_size(text) for text in DEFAULT_SIZES]
     if args.worker:
         return worker_main(args)
+    args.sizes = args.sizes or [parse_size(text) for text in DEFAULT_SIZES]
     import torch
     from domadapt.train.precision import cpu_has_native_bf16
     header = {"torch": torch.__version__, "threads": args.threads, "cpu": cpu_model(),
@@ -342,8 +349,8 @@ def main(argv=None):
             t0 = time.perf_counter()
             results.append(spawn(args, {"kind": "step", "cfg": cfg, "mode": mode}))
             print(f"  ran {cfg['spec']} {mode} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    header["load avg after"] = round(os.getloadavg()[0], 2)
-    print(f"load average (1 min) after the run: {header['load avg after']} (timings assume an otherwise idle machine)")
+    header["load avg after"] = round(os.getloadavg()[0], 2)  # timings assume an otherwise idle machine
+    print(f"load average (1 min) after the run: {header['load avg after']}")
     report(header, conv if "error" not in conv else {}, results)
     if args.json:
         with open(args.json, "w") as fh:

@@ -31,8 +31,8 @@ losses:
   ssim_disc: {weight: 0.1}
   triplet_divs: {weight: 0.1, margin: 1.0}
 train:
-  epochs: 8
-  decay_epochs: 4
+  epochs: 3
+  decay_epochs: 1
   batch_size: 8
   lr: 2.0e-4
   beta1: 0.5

@@ -223,3 +223,44 @@ def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
         grads = torch.load(tmp_path / f"grads{rank}.pt", weights_only=True)
         for n, p in gen.named_parameters():
             assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
+
+
+def test_activation_checkpointing_computes_the_same_step():
+    def grads(checkpoint: bool):
+        data = tiny_recipe_data()
+        data["method"] = {**data["method"], "checkpoint": checkpoint}
+        recipe = parse_recipe(data)
+        method = build_method(recipe)
+        losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+        gen = GeneratorStep(method, losses)
+        g = torch.Generator().manual_seed(1)
+        x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+        total, _, _ = gen(x_a, x_b)
+        total.backward()
+        return float(total.detach()), {n: p.grad.clone() for n, p in gen.named_parameters()}
+
+    total_ref, ref = grads(False)
+    total_ck, ck = grads(True)
+    assert total_ck == pytest.approx(total_ref, rel=1e-6)
+    for n in ref:
+        assert torch.allclose(ck[n], ref[n], rtol=1e-4, atol=1e-7), n
+
+
+def test_learning_rate_is_constant_then_decays_linearly_like_cyclegan():
+    data = tiny_recipe_data()
+    data["train"] = {**data["train"], "epochs": 6, "decay_epochs": 3}
+    trainer = Trainer(parse_recipe(data), "unused", show_progress=False)
+    # CycleGAN's linear policy with n_epochs = 3, n_epochs_decay = 3: 1 - max(0, e + 1 - 3) / 4.
+    assert [trainer._lr_factor(e) for e in range(6)] == [1.0, 1.0, 1.0, 0.75, 0.5, 0.25]
+
+
+def test_cyclegan_baseline_trains_and_translates(tmp_path):
+    data = tiny_recipe_data(method={"name": "cyclegan", "ngf": 4, "ndf": 4, "n_blocks": 1, "n_layers_d": 2},
+                            losses={"adversarial": {}, "cycle": {"weight": 10.0}, "identity": {"weight": 5.0}})
+    trainer, run = _train(tmp_path, "cg", data)
+    x = torch.rand(3, 1, 16, 16) * 2 - 1
+    method = trainer.method
+    assert torch.equal(method.encode(x, "A"), x)  # translate: target (default) leaves source images as they are
+    with torch.no_grad():
+        assert torch.allclose(method.encode(x, "B"), method.G_BA(x))
+    assert "identity_A" in json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])

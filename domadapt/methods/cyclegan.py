@@ -16,7 +16,7 @@ from typing import Literal
 import torch
 
 from ..config import bounded
-from ..nets import NLayerDiscriminator, ResnetGenerator, init_weights
+from ..nets import set_checkpointing, NLayerDiscriminator, ResnetGenerator, init_weights
 from .base import Context, Method, check_domain, check_gan_image_size
 
 
@@ -62,6 +62,7 @@ class CycleGANMethod(Method):
         n_layers_d: int = bounded(3, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
+        checkpoint: bool = False
         translate: Literal["target", "source", "both"] = "target"
 
     def __init__(self, config=None, channels: int = 3):
@@ -73,6 +74,7 @@ class CycleGANMethod(Method):
         self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
         for net in (self.G_AB, self.G_BA, self.D_A, self.D_B):
             init_weights(net, "normal", c.init_gain)
+            set_checkpointing(net, c.checkpoint)
 
     @classmethod
     def check_data(cls, data, config):

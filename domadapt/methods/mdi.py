@@ -20,7 +20,7 @@ from typing import Literal
 import torch
 
 from ..config import bounded
-from ..nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
+from ..nets import set_checkpointing, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
 from .base import Context, Method, check_domain, check_gan_image_size
 
 
@@ -112,6 +112,8 @@ class MDIMethod(Method):
         nef, invariant_blocks: width and residual blocks of ``M`` (released MDII code: 64, 9).
         ndf, n_layers_d: the 70x70 PatchGAN discriminators (64, 3).
         invariant_channels: channels of the invariant image (1 in the paper).
+        checkpoint: recompute the residual blocks in the backward pass (activation checkpointing): less memory
+            for about one more forward pass of the blocks; the same numbers.
     """
 
     Context = MDIContext
@@ -127,6 +129,7 @@ class MDIMethod(Method):
         invariant_channels: int = bounded(1, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
+        checkpoint: bool = False
 
     def __init__(self, config=None, channels: int = 3):
         super().__init__(config, channels)
@@ -138,6 +141,7 @@ class MDIMethod(Method):
         self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
         for net in (self.M, self.G_A, self.G_B, self.D_A, self.D_B):
             init_weights(net, "normal", c.init_gain)
+            set_checkpointing(net, c.checkpoint)
 
     @classmethod
     def check_data(cls, data, config):

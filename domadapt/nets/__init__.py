@@ -4,7 +4,8 @@ See :mod:`domadapt.nets.cyclegan` (Zhu et al., ICCV 2017) and :mod:`domadapt.net
 ICRA 2020) for the papers each follows.
 """
 
-from domadapt.nets.cyclegan import NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights
+from domadapt.nets.cyclegan import (NLayerDiscriminator, ReflectionPad2d, ResnetBlock, ResnetGenerator, get_norm_layer,
+                                    init_weights, set_checkpointing)
 from domadapt.nets.invariant import InvariantModel, self_abstraction, whiten
 
 __all__ = [
@@ -12,6 +13,8 @@ __all__ = [
     "NLayerDiscriminator",
     "ResnetBlock",
     "ResnetGenerator",
+    "ReflectionPad2d",
+    "set_checkpointing",
     "get_norm_layer",
     "init_weights",
     "self_abstraction",

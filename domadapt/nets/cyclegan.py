@@ -20,6 +20,7 @@ import functools
 from typing import Callable
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 NORM_KINDS = ("instance", "batch", "none")
@@ -93,6 +94,8 @@ class ResnetBlock(nn.Module):
         if use_bias is None:
             use_bias = norm_uses_bias(norm)
         self.conv_block = self.build_conv_block(dim, padding_type, norm_layer, use_dropout, use_bias)
+        # Recompute this block in the backward pass instead of keeping its activations (see set_checkpointing).
+        self.checkpoint = False
 
     @staticmethod
     def build_conv_block(
@@ -113,13 +116,41 @@ class ResnetBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Return ``x + conv_block(x)``."""
+        if self.checkpoint and torch.is_grad_enabled():
+            return x + torch.utils.checkpoint.checkpoint(self.conv_block, x, use_reentrant=False)
         return x + self.conv_block(x)
+
+
+def set_checkpointing(net: nn.Module, enabled: bool = True) -> int:
+    """Make every :class:`ResnetBlock` in ``net`` recompute its activations in the backward pass.
+
+    Activation checkpointing trades one extra forward pass of each block for not storing its intermediate
+    tensors; the numbers computed are the same. Returns how many blocks were switched.
+    """
+    blocks = [m for m in net.modules() if isinstance(m, ResnetBlock)]
+    for block in blocks:
+        block.checkpoint = enabled
+    return len(blocks)
+
+
+class ReflectionPad2d(nn.ReflectionPad2d):
+    """``nn.ReflectionPad2d`` that keeps its input's dtype under autocast.
+
+    CPU autocast runs reflection padding in fp32, so in a bf16 net every pad would cast up and the next conv cast
+    back down. Padding only moves values, so doing it in bf16 changes no number and saves both copies.
+    """
+
+    def forward(self, x):
+        if torch.is_autocast_enabled(x.device.type):
+            with torch.autocast(x.device.type, enabled=False):
+                return super().forward(x)
+        return super().forward(x)
 
 
 def _padding(padding_type: str) -> tuple[nn.Module | None, int]:
     """Return the explicit padding layer (if any) and the conv's own padding for a 3x3 convolution."""
     if padding_type == "reflect":
-        return nn.ReflectionPad2d(1), 0
+        return ReflectionPad2d(1), 0
     if padding_type == "replicate":
         return nn.ReplicationPad2d(1), 0
     if padding_type == "zero":
@@ -158,7 +189,7 @@ class ResnetGenerator(nn.Module):
         use_bias = norm_uses_bias(norm)
         _padding(padding_type)  # fail early even when n_blocks == 0
 
-        layers: list[nn.Module] = [nn.ReflectionPad2d(3), nn.Conv2d(input_nc, ngf, 7, padding=0, bias=use_bias)]
+        layers: list[nn.Module] = [ReflectionPad2d(3), nn.Conv2d(input_nc, ngf, 7, padding=0, bias=use_bias)]
         layers += [norm_layer(ngf), nn.ReLU(True)]
         for mult in (1, 2):  # two stride-2 downsamplings: ngf -> 2 ngf -> 4 ngf
             layers += [nn.Conv2d(ngf * mult, ngf * mult * 2, 3, stride=2, padding=1, bias=use_bias)]
@@ -168,7 +199,7 @@ class ResnetGenerator(nn.Module):
             out = ngf * mult // 2
             layers += [nn.ConvTranspose2d(ngf * mult, out, 3, stride=2, padding=1, output_padding=1, bias=use_bias)]
             layers += [norm_layer(out), nn.ReLU(True)]
-        layers += [nn.ReflectionPad2d(3), nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0), nn.Tanh()]
+        layers += [ReflectionPad2d(3), nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0), nn.Tanh()]
         self.model = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.nets.cyclegan import ResnetBlock, _check_positive, _padding, get_norm_layer, norm_uses_bias
+from domadapt.nets.cyclegan import ReflectionPad2d, ResnetBlock, _check_positive, _padding, get_norm_layer, norm_uses_bias
 
 
 def whiten(y: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
@@ -95,7 +95,7 @@ class InvariantModel(nn.Module):
         n_lower = n_blocks // 2 + 1
         self.n_lower_blocks = n_lower
         self.lower = nn.Sequential(
-            nn.ReflectionPad2d(3),
+            ReflectionPad2d(3),
             nn.Conv2d(input_nc, ngf, kernel_size=7, padding=0, bias=use_bias),
             norm_layer(ngf),
             nn.ReLU(True),
@@ -103,7 +103,7 @@ class InvariantModel(nn.Module):
         )
         self.upper = nn.Sequential(
             *[ResnetBlock(ngf, padding_type, norm, False, use_bias) for _ in range(n_blocks - n_lower)],
-            nn.ReflectionPad2d(3),
+            ReflectionPad2d(3),
             nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0),
         )
 
