@@ -264,3 +264,4 @@ def test_cyclegan_baseline_trains_and_translates(tmp_path):
     with torch.no_grad():
         assert torch.allclose(method.encode(x, "B"), method.G_BA(x))
     assert "identity_A" in json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
+
