@@ -182,19 +182,25 @@ def test_two_process_ddp_on_cpu_matches_one_process_with_the_same_global_batch(t
     assert any(not torch.equal(v, init[k]) for k, v in b["method"].items())
 
 
+def _tiny_generator_step(data: dict, seed: int = 0):
+    """The generator step of a tiny recipe and a fixed batch of two 16x16 pairs."""
+    recipe = parse_recipe(data)
+    method = build_method(recipe)
+    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+    g = torch.Generator().manual_seed(seed)
+    x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    return method, losses, GeneratorStep(method, losses), x_a, x_b
+
+
 def _ddp_gradients(rank: int, world: int, init_file: str, out_dir: str) -> None:
     import torch.distributed as dist
 
     dist.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world)
-    recipe = parse_recipe(tiny_recipe_data())
-    method = build_method(recipe)
-    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
+    method, losses, step, x_a, x_b = _tiny_generator_step(tiny_recipe_data())
     for _, _, loss in losses:
         for pool in getattr(loss, "pools", {}).values():
             pool.size = 0
-    gen = torch.nn.parallel.DistributedDataParallel(GeneratorStep(method, losses))
-    g = torch.Generator().manual_seed(0)
-    x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    gen = torch.nn.parallel.DistributedDataParallel(step)
     for p in method.D_A.parameters():
         p.requires_grad_(False)
     for p in method.D_B.parameters():
@@ -208,12 +214,7 @@ def _ddp_gradients(rank: int, world: int, init_file: str, out_dir: str) -> None:
 
 def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
     torch.multiprocessing.spawn(_ddp_gradients, args=(2, str(tmp_path / "init"), str(tmp_path)), nprocs=2)
-    recipe = parse_recipe(tiny_recipe_data())
-    method = build_method(recipe)
-    losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
-    gen = GeneratorStep(method, losses)
-    g = torch.Generator().manual_seed(0)
-    x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+    _, _, gen, x_a, x_b = _tiny_generator_step(tiny_recipe_data())
     total, _, _ = gen(x_a, x_b)
     total.backward()
     # Biases in front of instance norm have a true gradient of zero (rounding noise only), so differences are
@@ -229,12 +230,7 @@ def test_activation_checkpointing_computes_the_same_step():
     def grads(checkpoint: bool):
         data = tiny_recipe_data()
         data["method"] = {**data["method"], "checkpoint": checkpoint}
-        recipe = parse_recipe(data)
-        method = build_method(recipe)
-        losses = [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses]
-        gen = GeneratorStep(method, losses)
-        g = torch.Generator().manual_seed(1)
-        x_a, x_b = torch.rand(2, 1, 16, 16, generator=g) * 2 - 1, torch.rand(2, 1, 16, 16, generator=g) * 2 - 1
+        _, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
         total, _, _ = gen(x_a, x_b)
         total.backward()
         return float(total.detach()), {n: p.grad.clone() for n, p in gen.named_parameters()}
