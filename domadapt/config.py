@@ -22,7 +22,7 @@ from typing import Any, Literal, Union
 
 from .errors import RecipeError
 
-__all__ = ["bounded", "build", "convert", "to_dict", "field_names"]
+__all__ = ["bounded", "build", "convert", "to_dict"]
 
 
 def bounded(default: Any = dataclasses.MISSING, *, min: float | None = None, max: float | None = None,
@@ -32,11 +32,6 @@ def bounded(default: Any = dataclasses.MISSING, *, min: float | None = None, max
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
-
-
-def field_names(cls: type) -> list[str]:
-    """The keys a config dataclass accepts."""
-    return [f.name for f in dataclasses.fields(cls)]
 
 
 def _type_name(tp: Any) -> str:

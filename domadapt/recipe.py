@@ -9,7 +9,6 @@ any data is loaded or any net is built. A loss that needs a tensor the method do
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -274,7 +273,3 @@ def dump_recipe(recipe: Recipe) -> str:
     """The resolved recipe as YAML: every default filled in, loadable again with :func:`load_recipe`."""
     return yaml.safe_dump(recipe.to_dict(), sort_keys=False)
 
-
-def replace_train(recipe: Recipe, **changes: Any) -> Recipe:
-    """A copy of ``recipe`` with some training options changed (used by tests and benchmarks)."""
-    return dataclasses.replace(recipe, train=dataclasses.replace(recipe.train, **changes))

@@ -17,7 +17,6 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,20 +33,13 @@ from .precision import Precision, resolve_device, resolve_precision
 from .progress import TrainProgress
 from .visuals import save_grid
 
-__all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep", "StepResult"]
+__all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep"]
 
 
 def build_method(recipe: Recipe) -> nn.Module:
     """The recipe's method with freshly initialised nets (seeded by the recipe's seed)."""
     torch.manual_seed(recipe.seed)
     return recipe.method.cls(recipe.method.config, channels=recipe.data.channels)
-
-
-@dataclass
-class StepResult:
-    total: torch.Tensor
-    terms: dict[str, torch.Tensor] = field(default_factory=dict)
-    ctx: Any = None
 
 
 class GeneratorStep(nn.Module):
