@@ -4,8 +4,8 @@
 released: fp32 eager, contiguous, plus the released MDII code's extra forward passes (x_aa, x_bb and M on them,
     in the loss with weight 0 so their backward runs too); M still sees A and B in one batch, unlike that code.
 fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), channels_last, only the passes the losses read.
-fast_lowmem: fast plus activation checkpointing of the residual blocks (method.checkpoint: true); its FLOP count
-    includes the recomputed forward passes.
+fast_ckpt_blocks / fast_ckpt_nets: fast plus activation checkpointing (method.checkpoint: blocks / nets); their
+    FLOP counts include the recomputed forward passes.
 Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
 tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
 """
@@ -29,6 +29,8 @@ PAPER_LOSSES = {"adversarial": {"weight": 1.0, "mode": "lsgan"}, "cycle": {"weig
                 "domain": {"weight": 1.0}, "ssim_disc": {"weight": 0.1}, "triplet_divs": {"weight": 0.1}}
 # Quoted in the issue for the released MDII code at 128x128, batch 1, fp32, on this machine: NOT measured here.
 REFERENCE = {"s_per_step": 7.0, "pairs_per_s": 0.14, "gflop_per_step": 791.0, "peak_gb": 4.7}
+# method.checkpoint of each mode
+CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_blocks": "blocks", "fast_ckpt_nets": "nets"}
 TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
 
 
@@ -75,7 +77,6 @@ def sync(torch, device):
 
 def step_worker(args, cfg: dict, mode: str) -> dict:
     torch, device = setup_torch(args)
-    from torch.utils.flop_counter import FlopCounterMode
     from domadapt.recipe import parse_recipe
     from domadapt.testing import tiny_recipe_data
     from domadapt.train.precision import resolve_precision
@@ -85,7 +86,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     s, c, b = cfg["size"], cfg["channels"], cfg["batch"]
     shapes = {"name": "synthetic_shapes", "size": s, "count": 4, "channels": min(c, 3)}
     data = tiny_recipe_data(
-        method={"name": "mdi", **cfg["nets"], "checkpoint": mode == "fast_lowmem"}, losses=PAPER_LOSSES,
+        method={"name": "mdi", **cfg["nets"], "checkpoint": CHECKPOINT[mode]}, losses=PAPER_LOSSES,
         data={"source": {**shapes, "domain": "A"}, "target": {**shapes, "domain": "B"}, "image_size": s,
               "channels": c, "flip": False},
         train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
@@ -119,6 +120,15 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         for p in disc_step.parameters():
             p.requires_grad_(flag)
 
+    def update(opt, scaler, loss):
+        if not fast:  # the released code zeroes before backward: gradients live on until the next one
+            opt.zero_grad(set_to_none=True)
+        scaler.scale(loss).backward()
+        scaler.step(opt)
+        scaler.update()
+        if fast:  # the trainer drops spent gradients at once
+            opt.zero_grad(set_to_none=True)
+
     def step(x_a, x_b, autocast=True):
         amp = precision.autocast() if autocast else contextlib.nullcontext()
         set_d(False)
@@ -129,18 +139,12 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
                 extra = ctx.x_aa.mean() + ctx.x_bb.mean() + M(ctx.x_aa)[0].mean() + M(ctx.x_bb)[0].mean()
                 total = total + 0 * extra.float()
         float(total.detach())  # the trainer's finiteness check (a device sync)
-        opt_g.zero_grad(set_to_none=True)
-        scaler_g.scale(total).backward()
-        scaler_g.step(opt_g)
-        scaler_g.update()
+        update(opt_g, scaler_g, total)
         set_d(True)
         with amp:
             d_total, _ = disc_step(ctx)
         float(d_total.detach())
-        opt_d.zero_grad(set_to_none=True)
-        scaler_d.scale(d_total).backward()
-        scaler_d.step(opt_d)
-        scaler_d.update()
+        update(opt_d, scaler_d, d_total)
 
     for i in range(args.warmup):
         step(*pairs[i % len(pairs)])
@@ -162,7 +166,10 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     if device.type == "cuda":
         out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
         out["cuda_growth_bytes"] = out["cuda_peak_bytes"] - base_cuda
-    # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading.
+    out["modules_loaded"] = {m: m in sys.modules for m in ("torchvision", "triton", "torch._dynamo")}
+    # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading. The
+    # import is here because it pulls in triton (about 80 MB of resident memory), which training never loads.
+    from torch.utils.flop_counter import FlopCounterMode
     with FlopCounterMode(display=False) as counter:
         step(*pairs[0], autocast=False)
     out["gflop_per_step"] = counter.get_total_flops() / 1e9
@@ -320,9 +327,8 @@ def main(argv=None):
                     help="SIZE:CHANNELS:BATCH[:key=val,...] with MDI net options or recipe=PATH (its method "
                          "section); no options = full-size nets (ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: "
                          f"{' '.join(DEFAULT_SIZES)}")
-    ap.add_argument("--modes", nargs="+", default=["released", "fast", "fast_lowmem"],
-                    choices=["released", "fast", "fast_lowmem"],
-                    help="fast_lowmem = fast + activation checkpointing of the residual blocks")
+    ap.add_argument("--modes", nargs="+", default=list(CHECKPOINT), choices=list(CHECKPOINT),
+                    help="fast_ckpt_blocks / fast_ckpt_nets = fast + method.checkpoint: blocks / nets")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--device", default="auto", choices=["cpu", "cuda", "auto"])

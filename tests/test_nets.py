@@ -261,3 +261,40 @@ def test_bad_counts_raise():
         InvariantModel(n_blocks=0)
     with pytest.raises(ValueError, match="ngf"):
         ResnetGenerator(3, 3, ngf=0)
+
+
+def test_set_checkpointing_levels_and_bad_level():
+    from domadapt.nets import set_checkpointing
+
+    gen = ResnetGenerator(1, 3, ngf=4, n_blocks=2)
+    m = InvariantModel(3, 1, ngf=4, n_blocks=3)
+    assert set_checkpointing(gen, "nets") == 2 and gen.checkpoint_net
+    assert set_checkpointing(m, True) == 3 and not m.checkpoint_net
+    assert all(b.checkpoint for b in m.modules() if isinstance(b, ResnetBlock))
+    assert set_checkpointing(m, "none") == 0
+    assert not any(b.checkpoint for b in m.modules() if isinstance(b, ResnetBlock))
+    with pytest.raises(ValueError, match="'layers'.*none, blocks, nets"):
+        set_checkpointing(m, "layers")
+
+
+def test_whole_net_checkpointing_gives_the_same_outputs_and_gradients():
+    from domadapt.nets import set_checkpointing
+
+    torch.manual_seed(0)
+    m = InvariantModel(3, 1, ngf=4, n_blocks=3)
+    x = torch.randn(2, 3, 12, 12)
+
+    def run():
+        m.zero_grad(set_to_none=True)
+        y, f = m(x)
+        (y.square().sum() + f.mean()).backward()
+        return y.detach(), {n: p.grad.clone() for n, p in m.named_parameters()}
+
+    y_ref, g_ref = run()
+    set_checkpointing(m, "nets")
+    y_ck, g_ck = run()
+    assert torch.equal(y_ck, y_ref)
+    for n in g_ref:
+        assert torch.allclose(g_ck[n], g_ref[n], rtol=1e-5, atol=1e-7), n
+    with torch.no_grad():  # no recomputation bookkeeping without autograd
+        assert torch.equal(m(x)[0], y_ref)

@@ -226,8 +226,9 @@ def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
             assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
 
 
-def test_activation_checkpointing_computes_the_same_step():
-    def grads(checkpoint: bool):
+@pytest.mark.parametrize("level", ["blocks", "nets"])
+def test_activation_checkpointing_computes_the_same_step(level):
+    def grads(checkpoint: str):
         data = tiny_recipe_data()
         data["method"] = {**data["method"], "checkpoint": checkpoint}
         _, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
@@ -235,11 +236,31 @@ def test_activation_checkpointing_computes_the_same_step():
         total.backward()
         return float(total.detach()), {n: p.grad.clone() for n, p in gen.named_parameters()}
 
-    total_ref, ref = grads(False)
-    total_ck, ck = grads(True)
+    total_ref, ref = grads("none")
+    total_ck, ck = grads(level)
     assert total_ck == pytest.approx(total_ref, rel=1e-6)
     for n in ref:
         assert torch.allclose(ck[n], ref[n], rtol=1e-4, atol=1e-7), n
+
+
+def test_checkpointing_nets_keeps_fewer_tensors_for_backward():
+    """Each level must actually hold less for the backward pass: count the bytes autograd saves in a G step."""
+    def saved_bytes(checkpoint: str) -> int:
+        data = tiny_recipe_data()
+        data["method"] = {**data["method"], "checkpoint": checkpoint}
+        _, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
+        storages = {}
+
+        def pack(t):
+            storages[t.untyped_storage().data_ptr()] = t.untyped_storage().nbytes()
+            return t
+
+        with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+            gen(x_a, x_b)
+        return sum(storages.values())
+
+    none, blocks, nets = (saved_bytes(level) for level in ("none", "blocks", "nets"))
+    assert nets < blocks < none
 
 
 def test_learning_rate_is_constant_then_decays_linearly_like_cyclegan():

@@ -50,7 +50,10 @@ class CycleGANContext(Context):
 
 
 class CycleGANMethod(Method):
-    """CycleGAN with the official ResNet generator and PatchGAN discriminator."""
+    """CycleGAN with the official ResNet generator and PatchGAN discriminator.
+
+    ``checkpoint`` (``none`` / ``blocks`` / ``nets``) is activation checkpointing as in :class:`MDIMethod`.
+    """
 
     Context = CycleGANContext
 
@@ -62,7 +65,7 @@ class CycleGANMethod(Method):
         n_layers_d: int = bounded(3, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
-        checkpoint: bool = False
+        checkpoint: Literal["none", "blocks", "nets"] = "none"
         translate: Literal["target", "source", "both"] = "target"
 
     def __init__(self, config=None, channels: int = 3):

@@ -112,8 +112,10 @@ class MDIMethod(Method):
         nef, invariant_blocks: width and residual blocks of ``M`` (released MDII code: 64, 9).
         ndf, n_layers_d: the 70x70 PatchGAN discriminators (64, 3).
         invariant_channels: channels of the invariant image (1 in the paper).
-        checkpoint: recompute the residual blocks in the backward pass (activation checkpointing): less memory
-            for about one more forward pass of the blocks; the same numbers.
+        checkpoint: activation checkpointing, the same numbers for less memory: ``none``; ``blocks`` recomputes
+            each residual block in the backward pass (one more forward pass of the blocks); ``nets`` also
+            recomputes each call of ``M`` and of the generators as a whole (see
+            :func:`~domadapt.nets.set_checkpointing`).
     """
 
     Context = MDIContext
@@ -129,7 +131,7 @@ class MDIMethod(Method):
         invariant_channels: int = bounded(1, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
-        checkpoint: bool = False
+        checkpoint: Literal["none", "blocks", "nets"] = "none"
 
     def __init__(self, config=None, channels: int = 3):
         super().__init__(config, channels)

@@ -116,21 +116,47 @@ class ResnetBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Return ``x + conv_block(x)``."""
-        if self.checkpoint and torch.is_grad_enabled():
-            return x + torch.utils.checkpoint.checkpoint(self.conv_block, x, use_reentrant=False)
-        return x + self.conv_block(x)
+        return x + checkpointed(self.conv_block, self.checkpoint, x)
 
 
-def set_checkpointing(net: nn.Module, enabled: bool = True) -> int:
-    """Make every :class:`ResnetBlock` in ``net`` recompute its activations in the backward pass.
+CHECKPOINT_LEVELS = ("none", "blocks", "nets")
 
-    Activation checkpointing trades one extra forward pass of each block for not storing its intermediate
-    tensors; the numbers computed are the same. Returns how many blocks were switched.
+
+def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool, *args: torch.Tensor):
+    """Run ``fn(*args)``; when ``enabled`` and autograd is recording, keep only the inputs and recompute the rest
+    in the backward pass (non-reentrant activation checkpointing: nests, and replays autocast and RNG state)."""
+    if enabled and torch.is_grad_enabled():
+        return torch.utils.checkpoint.checkpoint(fn, *args, use_reentrant=False)
+    return fn(*args)
+
+
+def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
+    """Choose what ``net`` recomputes in the backward pass instead of storing (activation checkpointing).
+
+    Levels: ``"none"``; ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more forward pass of
+    the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant model keeps
+    only its input, so a net's stems and up-sampling layers are recomputed too and at most one net's block inputs
+    are held at a time during the backward pass (a second extra forward pass of the blocks). ``True`` and
+    ``False`` mean ``"blocks"`` and ``"none"``. The numbers computed are the same at every level.
+
+    Returns:
+        How many residual blocks recompute.
+
+    Raises:
+        ValueError: on an unknown level.
     """
-    blocks = [m for m in net.modules() if isinstance(m, ResnetBlock)]
-    for block in blocks:
-        block.checkpoint = enabled
-    return len(blocks)
+    if isinstance(level, bool):
+        level = "blocks" if level else "none"
+    if level not in CHECKPOINT_LEVELS:
+        raise ValueError(f"unknown checkpoint level {level!r}; expected one of {', '.join(CHECKPOINT_LEVELS)}")
+    blocks = 0
+    for module in net.modules():
+        if isinstance(module, ResnetBlock):
+            module.checkpoint = level != "none"
+            blocks += 1
+        elif hasattr(module, "checkpoint_net"):
+            module.checkpoint_net = level == "nets"
+    return blocks if level != "none" else 0
 
 
 class ReflectionPad2d(nn.ReflectionPad2d):
@@ -201,10 +227,11 @@ class ResnetGenerator(nn.Module):
             layers += [norm_layer(out), nn.ReLU(True)]
         layers += [ReflectionPad2d(3), nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0), nn.Tanh()]
         self.model = nn.Sequential(*layers)
+        self.checkpoint_net = False  # recompute the whole call in the backward pass (see set_checkpointing)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Translate a batch ``(N, input_nc, H, W)`` into ``(N, output_nc, H, W)`` in ``[-1, 1]``."""
-        return self.model(x)
+        return checkpointed(self.model, self.checkpoint_net, x)
 
 
 class NLayerDiscriminator(nn.Module):

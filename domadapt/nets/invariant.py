@@ -19,7 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.nets.cyclegan import ReflectionPad2d, ResnetBlock, _check_positive, _padding, get_norm_layer, norm_uses_bias
+from domadapt.nets.cyclegan import (ReflectionPad2d, ResnetBlock, _check_positive, _padding, checkpointed, get_norm_layer,
+                                    norm_uses_bias)
 
 
 def whiten(y: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
@@ -106,6 +107,7 @@ class InvariantModel(nn.Module):
             ReflectionPad2d(3),
             nn.Conv2d(ngf, output_nc, kernel_size=7, padding=0),
         )
+        self.checkpoint_net = False  # recompute the whole call in the backward pass (see set_checkpointing)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """M_L: the halfway feature ``(N, ngf, H, W)`` of an image batch ``(N, input_nc, H, W)``."""
@@ -117,5 +119,8 @@ class InvariantModel(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Return ``(Y, F)``: the invariant image and the halfway feature of ``x``."""
+        return checkpointed(self._forward, self.checkpoint_net, x)
+
+    def _forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         f = self.features(x)
         return self.head(f), f

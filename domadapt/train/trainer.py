@@ -220,10 +220,12 @@ class Trainer:
                     value = float(total.detach())
                     if not math.isfinite(value):
                         self._diverged(step, value, terms)
-                    opt_g.zero_grad(set_to_none=True)
                     scaler_g.scale(total).backward()
                     scaler_g.step(opt_g)
                     scaler_g.update()
+                    # Gradients are dropped as soon as they are spent, not kept until the next backward: they
+                    # would otherwise sit in memory through the other update and the next forward pass.
+                    opt_g.zero_grad(set_to_none=True)
                     if opt_d:
                         _set_requires_grad(disc_step, True)
                         with self.precision.autocast():
@@ -231,10 +233,10 @@ class Trainer:
                         d_value = float(d_total.detach())
                         if not math.isfinite(d_value):
                             self._diverged(step, d_value, d_terms)
-                        opt_d.zero_grad(set_to_none=True)
                         scaler_d.scale(d_total).backward()
                         scaler_d.step(opt_d)
                         scaler_d.update()
+                        opt_d.zero_grad(set_to_none=True)
                         terms = {**terms, **d_terms}
                     step += 1
                     for k, v in terms.items():
@@ -243,6 +245,8 @@ class Trainer:
                     log_count += 1
                     if writer and cfg.sample_every and step % cfg.sample_every == 0:
                         self._save_visuals(method, ctx, step)
+                    # Release this step's tensors now rather than when the next forward pass replaces them.
+                    del ctx, total
                     if step % cfg.log_every == 0 or step == total_steps:
                         elapsed = time.perf_counter() - t_log
                         record = {"step": step, "epoch": epoch + 1, "lr": opt_g.param_groups[0]["lr"],

@@ -7,7 +7,6 @@ import os
 from pathlib import Path
 
 import torch
-from torchvision.utils import save_image
 
 
 def _display(t: torch.Tensor) -> torch.Tensor:
@@ -35,6 +34,10 @@ def save_grid(rows: list[torch.Tensor], path: str | Path, max_columns: int = 8) 
         if r.shape[-2:] != size:
             r = torch.nn.functional.interpolate(r, size=size, mode="nearest")
         tiles.append(r)
+    # Imported here: all of torchvision (and the torch compiler stack it pulls in) costs about 100 MB of resident
+    # memory and a second of start-up, for a grid written every few hundred steps.
+    from torchvision.utils import save_image
+
     tmp = path.with_name(f".{path.stem}.tmp.png")
     save_image(torch.cat(tiles), tmp, nrow=n, padding=2, pad_value=1.0)
     os.replace(tmp, path)
