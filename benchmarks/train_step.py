@@ -63,6 +63,53 @@ def rss_kib() -> int:  # the current RSS
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
 
 
+def rss_split_kib() -> dict:
+    """Resident memory by kind from /proc/self/status: file-backed (shared libraries) and anonymous."""
+    out = {}
+    with contextlib.suppress(OSError), open("/proc/self/status") as fh:
+        for ln in fh:
+            if ln.startswith(("RssAnon:", "RssFile:")):
+                out[ln.split(":")[0]] = int(ln.split()[1])
+    return out
+
+
+def heap_in_use():
+    """glibc's bytes in use (mallinfo2: arenas + mmapped chunks), or None where there is no mallinfo2."""
+    import ctypes
+
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_size_t) for n in
+                    "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+
+    try:
+        fn = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        return None
+    fn.restype = MallInfo2
+    m = fn()
+    return m.uordblks + m.hblkhd
+
+
+def peak_heap_in_use(run) -> int:
+    """The peak of :func:`heap_in_use` during ``run()``, sampled every millisecond from a thread."""
+    import threading
+    state = {"peak": heap_in_use(), "run": True}
+
+    def loop():
+        while state["run"]:
+            state["peak"] = max(state["peak"], heap_in_use())
+            time.sleep(0.001)
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        run()
+    finally:
+        state["run"] = False
+        thread.join()
+    return state["peak"]
+
+
 # --------------------------------------------------------------------------------------------- workers
 def setup_torch(args):
     import torch
@@ -107,7 +154,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     scaler_d = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
     method.train()
     sync(torch, device)
-    base_rss = rss_kib()
+    base_rss, base_split, base_heap = rss_kib(), rss_split_kib(), heap_in_use()
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
         base_cuda = torch.cuda.memory_allocated(device)
@@ -166,7 +213,12 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     if device.type == "cuda":
         out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
         out["cuda_growth_bytes"] = out["cuda_peak_bytes"] - base_cuda
-    out["modules_loaded"] = {m: m in sys.modules for m in ("torchvision", "triton", "torch._dynamo")}
+    out["base_rss_split_kib"] = base_split
+    if base_heap is not None and device.type == "cpu":
+        # What the allocator maps against what is in use: one more step (untimed, after the peak reading) with
+        # glibc's bytes in use sampled.
+        out["base_heap_in_use_bytes"] = base_heap
+        out["heap_in_use_peak_bytes"] = peak_heap_in_use(lambda: step(*pairs[0]))
     # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading. The
     # import is here because it pulls in triton (about 80 MB of resident memory), which training never loads.
     from torch.utils.flop_counter import FlopCounterMode
@@ -312,6 +364,15 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         if size == "128:3:1" and mode.startswith("fast"):
             print(f"[{size}] {mode} vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
                   f"(target >= 3x), peak {peak_bytes(r) / 1e9:.2f} GB (target < {TARGET['peak_gb']} GB)")
+        if "heap_in_use_peak_bytes" in r:
+            split = r.get("base_rss_split_kib", {})
+            gb = lambda v: f"{v / 1e9:.2f} GB"  # noqa: E731
+            base, heap0, heap1 = r["base_rss_kib"] * 1024, r["base_heap_in_use_bytes"], r["heap_in_use_peak_bytes"]
+            print(f"[{short(size)} {mode}] memory: {gb(base)} resident after building "
+                  f"({gb(split.get('RssFile', 0) * 1024)} file-backed: the libraries), of it {gb(heap0)} glibc heap "
+                  f"in use; heap in use peaks at {gb(heap1)} in one more (sampled) step; so of the {gb(peak_bytes(r))} "
+                  f"peak RSS about {gb(peak_bytes(r) - (base - heap0) - heap1)} is memory glibc keeps mapped "
+                  f"but not in use at that moment")
         p = r.get("profile")
         if p:
             top = ", ".join(f"{e['op']} {e['share']:.0%}" for e in p["top"])
