@@ -443,3 +443,23 @@ def test_nan_is_rejected_by_bounds(override):
 def test_image_sizes_the_gan_nets_cannot_take_are_rejected_at_load(override, needle):
     e = override_error(override)
     assert e.path == "data.image_size" and needle in str(e)
+
+
+@pytest.mark.parametrize("value, level", [("nets", "nets"), ("blocks", "blocks"), (True, "blocks"), (False, "none")])
+def test_checkpoint_levels_and_the_older_boolean_form_load(value, level):
+    from domadapt.nets import ResnetBlock
+    from domadapt.train.trainer import build_method
+
+    data = tiny_recipe_data()
+    data["method"] = {**data["method"], "checkpoint": value}
+    method = build_method(parse_recipe(data))
+    blocks = [m for m in method.modules() if isinstance(m, ResnetBlock)]
+    assert blocks and all(b.checkpoint == (level != "none") for b in blocks)
+    assert method.M.checkpoint_net == (level == "nets") and method.G_A.checkpoint_net == (level == "nets")
+
+
+def test_unknown_checkpoint_level_names_the_key():
+    data = tiny_recipe_data()
+    data["method"] = {**data["method"], "checkpoint": "layers"}
+    with pytest.raises(RecipeError, match=r"method\.checkpoint.*'layers'"):
+        parse_recipe(data)

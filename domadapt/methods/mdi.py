@@ -131,7 +131,7 @@ class MDIMethod(Method):
         invariant_channels: int = bounded(1, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
-        checkpoint: Literal["none", "blocks", "nets"] = "none"
+        checkpoint: Literal["none", "blocks", "nets"] | bool = "none"  # true / false: blocks / none
 
     def __init__(self, config=None, channels: int = 3):
         super().__init__(config, channels)
