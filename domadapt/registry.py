@@ -15,6 +15,8 @@ raising (for the ``domadapt plugins`` command).
 from __future__ import annotations
 
 import fnmatch
+import functools
+import importlib.metadata
 import inspect
 import os
 from dataclasses import dataclass, replace
@@ -135,6 +137,16 @@ def _describe_obj(obj: Any) -> str:
     return f"{module}:{qualname}" if module else repr(obj)
 
 
+@functools.lru_cache(maxsize=None)
+def _project_name(distribution: str) -> str:
+    """The name a distribution was published under (``domadapt-digits``), where ``entrypoints`` reports the
+    normalised name of its metadata folder (``domadapt_digits``); unchanged when no metadata is found."""
+    try:
+        return importlib.metadata.distribution(distribution).metadata["Name"] or distribution
+    except (importlib.metadata.PackageNotFoundError, ValueError, KeyError):
+        return distribution
+
+
 def _to_entry(group: str, item: Any) -> _Entry:
     if isinstance(item, tuple):
         name, distribution, loader = item
@@ -144,6 +156,7 @@ def _to_entry(group: str, item: Any) -> _Entry:
         name, load = item.name, item.load
         distro = getattr(item, "distro", None) or getattr(item, "dist", None)
         distribution = getattr(distro, "name", None)
+        distribution = _project_name(distribution) if distribution else None
         module, obj_name = getattr(item, "module_name", None), getattr(item, "object_name", None)
         value = f"{module}:{obj_name}" if module and obj_name else module or str(getattr(item, "value", item))
     return _Entry(PluginRecord(group, str(name), distribution or UNKNOWN_DISTRIBUTION, value), load)

@@ -346,3 +346,9 @@ def test_real_entrypoints_with_a_fake_distribution(tmp_path, monkeypatch):
     assert "'fakeplugin'" in message and "no_such_module_xyz" in message
     assert message.startswith("plugin 'brokenthing' in group domadapt.losses from distribution 'fakeplugin'")
     assert [(r.name, r.distribution) for r in registry.broken("losses")] == [("brokenthing", "fakeplugin")]
+
+
+def test_distributions_show_under_their_published_names():
+    # entrypoints reports the normalised folder name; the listing shows the name the project was published as.
+    assert registry._project_name("opencv_python_headless") == "opencv-python-headless"
+    assert registry._project_name("no_such_distribution_here") == "no_such_distribution_here"
