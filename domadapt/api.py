@@ -98,7 +98,8 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
     return TaskEnv(
         method=method, method_name=recipe.method.name,
         source=recipe.source.cls(recipe.source.config), target=recipe.target.cls(recipe.target.config),
-        image_size=recipe.data.image_size, channels=recipe.data.channels, device=device, seed=recipe.seed,
+        image_size=recipe.data.image_size, channels=recipe.data.channels, interpolation=recipe.data.interpolation,
+        device=device, seed=recipe.seed,
         run_dir=run_dir, autocast=precision.autocast if precision is not None else contextlib.nullcontext,
         progress=progress)
 
@@ -217,7 +218,8 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     written = []
     with torch.no_grad():
         for p in paths:
-            x = to_model_range(resize(match_channels(read_image(p), recipe.data.channels), recipe.data.image_size))
+            x = to_model_range(resize(match_channels(read_image(p), recipe.data.channels), recipe.data.image_size,
+                                      recipe.data.interpolation))
             y = method.encode(x.unsqueeze(0).to(dev), domain).float().cpu()[0]
             if y.min() < 0:  # a translation in [-1, 1]
                 y = (y + 1) / 2

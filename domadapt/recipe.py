@@ -30,7 +30,8 @@ class DataConfig:
 
     ``source`` is domain A (labelled for the task), ``target`` is domain B. Training images are resized to
     ``load_size``, randomly cropped to ``image_size`` and (if ``flip``) randomly flipped, as in CycleGAN's
-    ``resize_and_crop`` preprocessing; evaluation images are resized to ``image_size``.
+    ``resize_and_crop`` preprocessing; evaluation images are resized to ``image_size``. Resizing is antialiased
+    ``bilinear`` (the default) or ``bicubic`` (the official CycleGAN code's PIL resize).
     """
 
     source: dict[str, Any]
@@ -39,6 +40,7 @@ class DataConfig:
     load_size: int | None = None
     flip: bool = True
     channels: int = bounded(3, min=1, max=3)
+    interpolation: Literal["bilinear", "bicubic"] = "bilinear"
 
     def check(self) -> None:
         if self.load_size is not None and self.load_size < self.image_size:

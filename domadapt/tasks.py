@@ -38,7 +38,7 @@ class TaskEnv:
         method: the trained invariance learner, in eval mode, on ``device``.
         method_name: its registered name (for the table's "adapted" row title).
         source, target: the data sources of domain A (labelled) and domain B.
-        image_size, channels: the recipe's image preparation.
+        image_size, channels, interpolation: the recipe's image preparation.
         device: where to run.
         seed: the recipe's seed; a task seeds its own head from it.
         run_dir: where the task may write files (plots, features), or ``None``.
@@ -54,6 +54,7 @@ class TaskEnv:
     channels: int
     device: torch.device
     seed: int = 0
+    interpolation: str = "bilinear"
     run_dir: Path | None = None
     autocast: Callable[[], Any] = contextlib.nullcontext
     progress: Callable[[str, int], Any] | None = None
@@ -63,13 +64,14 @@ class TaskEnv:
         """All images of ``dataset`` prepared as the method sees them (resized, [-1, 1]) and their labels, on CPU."""
         if isinstance(dataset, TensorImages):
             images, labels = dataset.all()
-            prepared = [to_model_range(resize(match_channels(chunk, self.channels), self.image_size))
-                        for chunk in images.split(1024)]
+            prepared = [to_model_range(resize(match_channels(chunk, self.channels), self.image_size,
+                                              self.interpolation)) for chunk in images.split(1024)]
             return (torch.cat(prepared) if prepared else images), labels.long()
         images, labels = [], []
         for i in range(len(dataset)):
             img, label = dataset[i]
-            images.append(to_model_range(resize(match_channels(img, self.channels), self.image_size)))
+            images.append(to_model_range(resize(match_channels(img, self.channels), self.image_size,
+                                                self.interpolation)))
             labels.append(label)
         return torch.stack(images), torch.as_tensor(labels, dtype=torch.long)
 

@@ -15,6 +15,7 @@ data:
   image_size: 32
   load_size: 36
   flip: false
+  interpolation: bilinear   # what the results in docs/results.md were measured with
   channels: 1
 method:
   name: mdi

@@ -13,6 +13,7 @@ data:
   image_size: 32
   load_size: 36
   flip: false
+  interpolation: bicubic   # the official CycleGAN code resizes with PIL bicubic
   channels: 1
 method: {name: mdi, ngf: 64, nef: 64, ndf: 64, n_blocks: 9, invariant_blocks: 9, n_layers_d: 3}
 losses:

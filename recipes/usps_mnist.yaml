@@ -14,6 +14,7 @@ data:
   image_size: 32
   load_size: 36
   flip: false          # digits are not mirror-symmetric
+  interpolation: bicubic   # the official CycleGAN code resizes with PIL bicubic
   channels: 1
 method:
   name: mdi

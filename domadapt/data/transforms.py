@@ -38,19 +38,31 @@ def match_channels(x: torch.Tensor, channels: int) -> torch.Tensor:
     raise DataError(f"cannot convert {c}-channel images to {channels} channels; set data.channels to {c} or 1")
 
 
-def resize(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Bilinear (antialiased) resize of a (C, H, W) or (N, C, H, W) batch to ``size x size``."""
+INTERPOLATIONS = ("bilinear", "bicubic")
+
+
+def resize(x: torch.Tensor, size: int, interpolation: str = "bilinear") -> torch.Tensor:
+    """Antialiased resize of a (C, H, W) or (N, C, H, W) batch in [0, 1] to ``size x size``.
+
+    ``interpolation`` is ``"bilinear"`` or ``"bicubic"`` (the official CycleGAN code's PIL bicubic); bicubic
+    overshoots at edges, so its result is clamped back to [0, 1] as an 8-bit PIL image would be.
+    """
+    if interpolation not in INTERPOLATIONS:
+        raise ValueError(f"unknown interpolation {interpolation!r}; expected one of {', '.join(INTERPOLATIONS)}")
     squeeze = x.ndim == 3
     if squeeze:
         x = x.unsqueeze(0)
     if x.shape[-2:] != (size, size):
-        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        x = F.interpolate(x, size=(size, size), mode=interpolation, align_corners=False, antialias=True)
+        if interpolation == "bicubic":
+            x = x.clamp(0.0, 1.0)
     return x.squeeze(0) if squeeze else x
 
 
-def augment(x: torch.Tensor, load_size: int, image_size: int, flip: bool, generator: torch.Generator) -> torch.Tensor:
+def augment(x: torch.Tensor, load_size: int, image_size: int, flip: bool, generator: torch.Generator,
+            interpolation: str = "bilinear") -> torch.Tensor:
     """Resize a (C, H, W) image to ``load_size``, random-crop ``image_size``, maybe flip; draws from ``generator``."""
-    x = resize(x, load_size)
+    x = resize(x, load_size, interpolation)
     if load_size > image_size:
         top = int(torch.randint(0, load_size - image_size + 1, (), generator=generator))
         left = int(torch.randint(0, load_size - image_size + 1, (), generator=generator))

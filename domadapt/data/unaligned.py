@@ -36,13 +36,14 @@ class UnalignedPairs(Dataset):
     """
 
     def __init__(self, domain_a: Dataset, domain_b: Dataset, image_size: int, load_size: int | None,
-                 flip: bool, channels: int, seed: int, length: int | None = None):
+                 flip: bool, channels: int, seed: int, length: int | None = None, interpolation: str = "bilinear"):
         if len(domain_a) == 0 or len(domain_b) == 0:
             raise ValueError(f"both domains need images; got {len(domain_a)} (A) and {len(domain_b)} (B)")
         self.a, self.b = domain_a, domain_b
         self.image_size = image_size
         self.load_size = load_size or image_size
         self.flip = flip
+        self.interpolation = interpolation
         self.channels = channels
         self.seed = seed
         self.length = length or max(len(domain_a), len(domain_b))
@@ -62,7 +63,7 @@ class UnalignedPairs(Dataset):
     def _prepare(self, dataset: Dataset, index: int, g: torch.Generator) -> torch.Tensor:
         img, _ = dataset[index]
         img = match_channels(img, self.channels)
-        return to_model_range(augment(img, self.load_size, self.image_size, self.flip, g))
+        return to_model_range(augment(img, self.load_size, self.image_size, self.flip, g, self.interpolation))
 
     def __getitem__(self, position: int) -> tuple[torch.Tensor, torch.Tensor]:
         g = _generator(self.seed, self.epoch, 2, position)

@@ -8,7 +8,8 @@ notation: ``G_B`` *produces* domain B). The translation of ``X_A`` into B is ``X
 both directions; which terms are used, and their weights, is the recipe's ``losses``.
 
 Both domains go through ``M`` in one batch (``M`` is shared and instance norm is per sample, so the result is the
-same as two calls; with ``norm: batch`` they go separately); each tensor is computed only when a loss in the recipe reads it.
+same as two calls; with ``norm: batch`` they go separately); each tensor is computed only when a loss in the
+recipe reads it.
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.nets.cyclegan import (ReflectionPad2d, ResnetBlock, _check_positive, _padding, checkpointed, get_norm_layer,
-                                    norm_uses_bias)
+from domadapt.nets.cyclegan import (ReflectionPad2d, ResnetBlock, _check_positive, _padding, checkpointed,
+                                    get_norm_layer, norm_uses_bias)
 
 
 def whiten(y: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:

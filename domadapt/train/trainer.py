@@ -136,7 +136,7 @@ class Trainer:
         per_step = cfg.batch_size * self.world
         length = cfg.steps_per_epoch * per_step if cfg.steps_per_epoch else None
         pairs = UnalignedPairs(domain_a, domain_b, r.data.image_size, r.data.load_size, r.data.flip,
-                               r.data.channels, r.seed, length)
+                               r.data.channels, r.seed, length, r.data.interpolation)
         # Whole steps only: every process takes the same number of batches.
         self.steps_per_epoch = max(1, len(pairs) // per_step)
         return pairs
