@@ -190,7 +190,7 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     from torchvision.utils import save_image
 
     from .data.image_folder import IMAGE_EXTENSIONS, list_images, read_image
-    from .data.transforms import match_channels, resize, to_model_range
+    from .data.transforms import prepare
     from .errors import DataError
     from .methods.base import check_domain
     from .train.precision import resolve_device
@@ -218,8 +218,7 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     written = []
     with torch.no_grad():
         for p in paths:
-            x = to_model_range(resize(match_channels(read_image(p), recipe.data.channels), recipe.data.image_size,
-                                      recipe.data.interpolation))
+            x = prepare(read_image(p), recipe.data.channels, recipe.data.image_size, recipe.data.interpolation)
             y = method.encode(x.unsqueeze(0).to(dev), domain).float().cpu()[0]
             if y.min() < 0:  # a translation in [-1, 1]
                 y = (y + 1) / 2

@@ -9,7 +9,6 @@ any data is loaded or any net is built. A loss that needs a tensor the method do
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -178,11 +177,10 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
         if not isinstance(params, dict):
             raise RecipeError(f"expected a mapping of loss options, got {params!r}", path, source)
         params = dict(params)
-        weight = convert(params.pop("weight", 1.0), float, f"{path}.weight", source)
-        if not math.isfinite(weight) or weight < 0:
-            raise RecipeError(f"expected a finite non-negative number, got {weight!r}", f"{path}.weight", source)
-        losses.append(_resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name,
-                               weight=float(weight)))
+        weight = convert(params.pop("weight", 1.0), float, f"{path}.weight", source)  # a finite float
+        if weight < 0:
+            raise RecipeError(f"expected a non-negative number, got {weight!r}", f"{path}.weight", source)
+        losses.append(_resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name, weight=weight))
     if losses and not getattr(method.cls, "trainable", True):
         raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
                           f"remove {', '.join(s.name for s in losses)}", "losses", source)

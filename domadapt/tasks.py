@@ -18,7 +18,7 @@ from rich.table import Table
 from torch.utils.data import Dataset
 
 from .data.base import TensorImages
-from .data.transforms import match_channels, resize, to_model_range
+from .data.transforms import prepare
 
 __all__ = ["Task", "TaskEnv", "TaskResult", "PROTOCOL_TITLES"]
 
@@ -60,18 +60,19 @@ class TaskEnv:
     progress: Callable[[str, int], Any] | None = None
     batch_size: int = 256
 
+    def _prepare(self, x: torch.Tensor) -> torch.Tensor:
+        return prepare(x, self.channels, self.image_size, self.interpolation)
+
     def raw(self, dataset: Dataset) -> tuple[torch.Tensor, torch.Tensor]:
         """All images of ``dataset`` prepared as the method sees them (resized, [-1, 1]) and their labels, on CPU."""
         if isinstance(dataset, TensorImages):
             images, labels = dataset.all()
-            prepared = [to_model_range(resize(match_channels(chunk, self.channels), self.image_size,
-                                              self.interpolation)) for chunk in images.split(1024)]
+            prepared = [self._prepare(chunk) for chunk in images.split(1024)]
             return (torch.cat(prepared) if prepared else images), labels.long()
         images, labels = [], []
         for i in range(len(dataset)):
             img, label = dataset[i]
-            images.append(to_model_range(resize(match_channels(img, self.channels), self.image_size,
-                                                self.interpolation)))
+            images.append(self._prepare(img))
             labels.append(label)
         return torch.stack(images), torch.as_tensor(labels, dtype=torch.long)
 

@@ -13,7 +13,7 @@ import torch.nn.functional as F
 
 from ..errors import DataError
 
-__all__ = ["to_model_range", "from_model_range", "resize", "augment", "match_channels"]
+__all__ = ["to_model_range", "from_model_range", "resize", "augment", "match_channels", "prepare"]
 
 
 def to_model_range(x: torch.Tensor) -> torch.Tensor:
@@ -57,6 +57,12 @@ def resize(x: torch.Tensor, size: int, interpolation: str = "bilinear") -> torch
         if interpolation == "bicubic":
             x = x.clamp(0.0, 1.0)
     return x.squeeze(0) if squeeze else x
+
+
+def prepare(x: torch.Tensor, channels: int, image_size: int, interpolation: str = "bilinear") -> torch.Tensor:
+    """Evaluation preparation of a (C, H, W) image or (N, C, H, W) batch in [0, 1]: ``channels`` channels,
+    resized to ``image_size``, mapped to [-1, 1]."""
+    return to_model_range(resize(match_channels(x, channels), image_size, interpolation))
 
 
 def augment(x: torch.Tensor, load_size: int, image_size: int, flip: bool, generator: torch.Generator,

@@ -16,7 +16,7 @@ from typing import Literal
 import torch
 
 from ..config import bounded
-from ..nets import set_checkpointing, NLayerDiscriminator, ResnetGenerator, init_weights
+from ..nets import CheckpointLevel, set_checkpointing, NLayerDiscriminator, ResnetGenerator, init_weights
 from .base import Context, Method, check_domain, check_gan_image_size
 
 
@@ -65,7 +65,7 @@ class CycleGANMethod(Method):
         n_layers_d: int = bounded(3, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
-        checkpoint: Literal["none", "blocks", "nets"] | bool = "none"  # true / false: blocks / none
+        checkpoint: CheckpointLevel = "none"
         translate: Literal["target", "source", "both"] = "target"
 
     def __init__(self, config=None, channels: int = 3):

@@ -21,7 +21,8 @@ from typing import Literal
 import torch
 
 from ..config import bounded
-from ..nets import set_checkpointing, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
+from ..nets import (CheckpointLevel, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights,
+                    set_checkpointing)
 from .base import Context, Method, check_domain, check_gan_image_size
 
 
@@ -132,7 +133,7 @@ class MDIMethod(Method):
         invariant_channels: int = bounded(1, min=1)
         norm: Literal["instance", "batch", "none"] = "instance"
         init_gain: float = bounded(0.02, min=0.0)
-        checkpoint: Literal["none", "blocks", "nets"] | bool = "none"  # true / false: blocks / none
+        checkpoint: CheckpointLevel = "none"
 
     def __init__(self, config=None, channels: int = 3):
         super().__init__(config, channels)

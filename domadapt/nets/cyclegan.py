@@ -17,7 +17,8 @@ Norms and padding are chosen by name (``"instance"``, ``"batch"``, ``"none"``; `
 from __future__ import annotations
 
 import functools
-from typing import Callable
+import typing
+from typing import Callable, Literal, Union
 
 import torch
 import torch.utils.checkpoint
@@ -119,7 +120,9 @@ class ResnetBlock(nn.Module):
         return x + checkpointed(self.conv_block, self.checkpoint, x)
 
 
-CHECKPOINT_LEVELS = ("none", "blocks", "nets")
+# The recipe type of a method's ``checkpoint`` option; ``true`` / ``false`` (the older form) mean blocks / none.
+CheckpointLevel = Union[Literal["none", "blocks", "nets"], bool]
+CHECKPOINT_LEVELS = typing.get_args(typing.get_args(CheckpointLevel)[0])
 
 
 def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool, *args: torch.Tensor):
