@@ -113,9 +113,12 @@ def peak_heap_in_use(run) -> int:
 # --------------------------------------------------------------------------------------------- workers
 def setup_torch(args):
     import torch
-    from domadapt.train.precision import resolve_device
+    from domadapt.train.precision import resolve_device, skip_unusable_triton
     torch.set_num_threads(args.threads)
-    return torch, resolve_device(args.device)
+    device = resolve_device(args.device)
+    if device.type == "cpu":
+        skip_unusable_triton()  # as the trainer does
+    return torch, device
 
 
 def sync(torch, device):
@@ -127,7 +130,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     from domadapt.recipe import parse_recipe
     from domadapt.testing import tiny_recipe_data
     from domadapt.train.precision import resolve_precision
-    from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method
+    from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method, make_adam
 
     fast = mode.startswith("fast")
     s, c, b = cfg["size"], cfg["channels"], cfg["batch"]
@@ -148,8 +151,10 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
             pool.generator.manual_seed(recipe.seed * 1000 + i * 10 + j)
     gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
     t = recipe.train
-    opt_g = torch.optim.Adam(gen_step.parameters(), lr=t.lr, betas=(t.beta1, t.beta2))
-    opt_d = torch.optim.Adam(disc_step.parameters(), lr=t.lr, betas=(t.beta1, t.beta2))
+    # fast: the trainer's optimiser (fused Adam); released: torch's default Adam kernel, as the released code has
+    adam = (lambda ps: make_adam(ps, t.lr, (t.beta1, t.beta2), device)) if fast else (
+        lambda ps: torch.optim.Adam(ps, lr=t.lr, betas=(t.beta1, t.beta2)))
+    opt_g, opt_d = adam(gen_step.parameters()), adam(disc_step.parameters())
     scaler_g = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
     scaler_d = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
     method.train()
@@ -219,8 +224,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         # glibc's bytes in use sampled.
         out["base_heap_in_use_bytes"] = base_heap
         out["heap_in_use_peak_bytes"] = peak_heap_in_use(lambda: step(*pairs[0]))
-    # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading. The
-    # import is here because it pulls in triton (about 80 MB of resident memory), which training never loads.
+    # FLOPs of one whole step (G and D, forward and backward), in fp32, after timing and the memory reading (the
+    # counter's import would load triton where skip_unusable_triton did not keep it out).
     from torch.utils.flop_counter import FlopCounterMode
     with FlopCounterMode(display=False) as counter:
         step(*pairs[0], autocast=False)

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from domadapt.nets import (
-    InvariantModel, NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights,
+    InstanceNorm2d, InvariantModel, NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights,
     self_abstraction, whiten,
 )
 
@@ -197,6 +197,49 @@ def test_channels_last_matches_contiguous(index):
         net_cl = copy.deepcopy(net).to(memory_format=torch.channels_last)
         out = _first(net_cl(x.contiguous(memory_format=torch.channels_last)))
     torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+@pytest.mark.parametrize("grad_format", [torch.contiguous_format, torch.channels_last])
+def test_channels_last_instance_norm_matches_stock_forward_and_backward(batch, grad_format):
+    x = torch.randn(batch, 5, 6, 7) * 3 + 1
+    g = torch.randn(batch, 5, 6, 7).contiguous(memory_format=grad_format)
+    ref_x = x.clone().requires_grad_()
+    ref = nn.functional.instance_norm(ref_x, eps=1e-5)
+    ref.backward(g.contiguous())  # stock instance norm is wrong at batch 1 for a channels-last gradient
+    cl_x = x.contiguous(memory_format=torch.channels_last).requires_grad_()
+    out = InstanceNorm2d(5)(cl_x)
+    assert out.is_contiguous(memory_format=torch.channels_last)
+    out.backward(g)
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
+    torch.testing.assert_close(cl_x.grad, ref_x.grad, atol=1e-5, rtol=0)
+    # whatever layout the gradient arrives in, the input's gradient leaves channels-last
+    assert cl_x.grad.is_contiguous(memory_format=torch.channels_last)
+
+
+@pytest.mark.parametrize("input_format", [torch.contiguous_format, torch.channels_last])
+def test_instance_norm_gradient_is_right_at_batch_one_whatever_the_layouts(input_format):
+    # PyTorch's own instance norm fails this for a channels-last incoming gradient at batch 1 (see InstanceNorm2d)
+    x = torch.randn(1, 3, 4, 5, dtype=torch.double).contiguous(memory_format=input_format).requires_grad_()
+    w = torch.randn(1, 3, 4, 5, dtype=torch.double).contiguous(memory_format=torch.channels_last)
+    norm = InstanceNorm2d(3)
+    assert torch.autograd.gradcheck(lambda t: (norm(t) * w).sum(), (x,))
+
+
+@pytest.mark.parametrize("index", range(3))
+@pytest.mark.parametrize("batch", [1, 2])
+def test_channels_last_gradients_match_contiguous(index, batch):
+    net = init_weights(_tiny_nets()[index])
+    net_cl = copy.deepcopy(net).to(memory_format=torch.channels_last)
+    x = torch.randn(batch, 3, 32, 32)
+    for model, inp in ((net, x), (net_cl, x.contiguous(memory_format=torch.channels_last))):
+        out = model(inp)
+        loss = sum(o.pow(2).mean() for o in (out if isinstance(out, tuple) else (out,)))
+        loss.backward()
+    grads = torch.cat([p.grad.flatten() for p in net.parameters()])
+    grads_cl = torch.cat([p.grad.flatten() for p in net_cl.parameters()])
+    # relative to the whole gradient: a conv bias before instance norm has an (analytically) zero gradient
+    assert (grads_cl - grads).norm() <= 1e-5 * grads.norm()
 
 
 # bf16 keeps 8 mantissa bits (~0.4% relative error per op); after a dozen layers the outputs, which are of unit

@@ -282,3 +282,43 @@ def test_cyclegan_baseline_trains_and_translates(tmp_path):
         assert torch.allclose(method.encode(x, "B"), method.G_BA(x))
     assert "identity_A" in json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
 
+
+
+_TRITON_PROBE = """
+import sys, torch
+from domadapt.train.precision import skip_unusable_triton
+kept_out = skip_unusable_triton()
+import torch._dynamo  # what torch.optim imports on its first step
+from torch.utils._triton import has_triton_package
+print(kept_out, has_triton_package(), sys.modules.get("triton") is not None)
+"""
+
+
+@pytest.mark.parametrize("keep", ["", "1"])
+def test_triton_is_kept_out_of_a_process_without_a_gpu_unless_asked(keep):
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is visible: triton is wanted here")
+    pytest.importorskip("triton")  # installed with the CUDA wheels; without it there is nothing to keep out
+    env = {**os.environ, "DOMADAPT_KEEP_TRITON": keep}
+    out = subprocess.run([sys.executable, "-c", _TRITON_PROBE], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()
+    assert out == (["True", "False", "False"] if not keep else ["False", "True", "True"])
+
+
+def test_adam_is_fused_where_the_device_has_the_kernel_and_steps_like_the_default():
+    from domadapt.train.trainer import make_adam
+    torch.manual_seed(0)
+    start = torch.randn(1000)
+    params = {}
+    for name in ("fused", "default"):
+        p = torch.nn.Parameter(start.clone())
+        opt = (make_adam([p], 2e-4, (0.5, 0.999), torch.device("cpu")) if name == "fused"
+               else torch.optim.Adam([p], lr=2e-4, betas=(0.5, 0.999)))
+        assert opt.defaults["fused"] is (True if name == "fused" else None)
+        gen = torch.Generator().manual_seed(1)
+        for _ in range(20):
+            p.grad = torch.randn(1000, generator=gen)
+            opt.step()
+        params[name] = p.detach()
+    assert (params["fused"] - start).abs().max() > 1e-3  # it moved
+    torch.testing.assert_close(params["fused"], params["default"], atol=1e-6, rtol=0)

@@ -4,12 +4,13 @@ See :mod:`domadapt.nets.cyclegan` (Zhu et al., ICCV 2017) and :mod:`domadapt.net
 ICRA 2020) for the papers each follows.
 """
 
-from domadapt.nets.cyclegan import (CheckpointLevel, NLayerDiscriminator, ReflectionPad2d, ResnetBlock, ResnetGenerator,
-                                    get_norm_layer, init_weights, set_checkpointing)
+from domadapt.nets.cyclegan import (CheckpointLevel, InstanceNorm2d, NLayerDiscriminator, ReflectionPad2d, ResnetBlock,
+                                    ResnetGenerator, get_norm_layer, init_weights, set_checkpointing)
 from domadapt.nets.invariant import InvariantModel, self_abstraction, whiten
 
 __all__ = [
     "CheckpointLevel",
+    "InstanceNorm2d",
     "InvariantModel",
     "NLayerDiscriminator",
     "ResnetBlock",

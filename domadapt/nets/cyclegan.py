@@ -43,12 +43,59 @@ def get_norm_layer(kind: str) -> Callable[[int], nn.Module]:
         ValueError: if ``kind`` is not one of the accepted names.
     """
     if kind == "instance":
-        return functools.partial(nn.InstanceNorm2d, affine=False, track_running_stats=False)
+        return functools.partial(InstanceNorm2d, affine=False, track_running_stats=False)
     if kind == "batch":
         return functools.partial(nn.BatchNorm2d, affine=True, track_running_stats=True)
     if kind == "none":
         return lambda num_features: nn.Identity()
     raise ValueError(f"unknown norm {kind!r}; expected one of {', '.join(NORM_KINDS)}")
+
+
+class InstanceNorm2d(nn.InstanceNorm2d):
+    """``nn.InstanceNorm2d`` that keeps a channels-last input channels-last, and avoids a PyTorch gradient bug.
+
+    PyTorch computes instance norm as batch norm over a ``(1, N * C, H, W)`` view, which needs a channels-first
+    tensor: a channels-last input is copied to channels-first, the output comes back channels-first, and the next
+    channels-last convolution copies it again. For one sample, instance norm *is* training-mode batch norm without
+    running statistics, and batch norm has channels-last kernels; so a channels-last batch is normalised one sample
+    at a time that way. Statistics and formula are the same (biased variance, ``eps`` inside the square root). Its
+    backward kernel is fast only when the incoming gradient is channels-last too, and gradients that losses send
+    back arrive channels-first (and travel down the residual stream unchanged), so a hook makes the gradient
+    channels-last first. Measured on this library's invariant model (9 blocks, 64 channels, 128x128, bf16
+    channels-last, forward and backward on a 2-core AMX CPU): 162 ms against 230 ms at batch 1, 291 against 458 ms
+    at batch 2 (``benchmarks/train_step.py`` measures the whole training step).
+
+    Other inputs (channels-first, affine or tracked statistics, one channel, not 4-D) take the stock path, with
+    one guard: PyTorch's own instance norm (2.14 on CPU) returns a wrong input gradient for a batch of one sample
+    whenever the gradient that reaches it is channels-last (``torch.autograd.gradcheck`` fails; more than one
+    sample, or one channel, is unaffected). That happens in a channels-last generator at batch 1, the CycleGAN
+    setting. On that path a hook hands the kernel a channels-first gradient.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        channels_last = (x.dim() == 4 and not self.affine and not self.track_running_stats and x.shape[1] > 1
+                         and x.is_contiguous(memory_format=torch.channels_last))
+        if not channels_last:
+            y = super().forward(x)
+            if y.requires_grad and x.shape[0] == 1 and x.dim() == 4 and x.shape[1] > 1:
+                y.register_hook(_channels_first_grad)
+            return y
+        if x.shape[0] == 1:
+            y = nn.functional.batch_norm(x, None, None, training=True, eps=self.eps)
+        else:
+            y = torch.cat([nn.functional.batch_norm(s, None, None, training=True, eps=self.eps)
+                           for s in x.split(1)])
+        if y.requires_grad:
+            y.register_hook(_channels_last_grad)
+        return y
+
+
+def _channels_last_grad(grad: torch.Tensor | None) -> torch.Tensor | None:
+    return None if grad is None else grad.contiguous(memory_format=torch.channels_last)
+
+
+def _channels_first_grad(grad: torch.Tensor | None) -> torch.Tensor | None:
+    return None if grad is None else grad.contiguous()
 
 
 def norm_uses_bias(kind: str) -> bool:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +19,7 @@ import torch
 
 from ..errors import RecipeError
 
-__all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16"]
+__all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16", "skip_unusable_triton"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -33,6 +35,28 @@ def cpu_has_native_bf16() -> bool:
         return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
     except Exception:
         return False
+
+
+def skip_unusable_triton() -> bool:
+    """Keep triton out of a process that has no GPU, where it cannot run; returns whether it was kept out.
+
+    ``torch.optim`` imports ``torch._dynamo`` on an optimiser's first step, and ``torch._dynamo`` imports triton
+    whenever the package is installed (the CUDA wheels install it): about 80-90 MB of resident memory in a CPU
+    training run, for a compiler that only generates GPU kernels. Where no CUDA (or XPU) device is visible, this
+    marks triton as absent before that import, exactly as on an installation without the package; PyTorch then
+    reports ``has_triton() == False`` and its CPU paths, ``torch.compile`` included, are unchanged. It does nothing
+    when triton or ``torch._dynamo`` is already imported, when a GPU is visible, or when the environment variable
+    ``DOMADAPT_KEEP_TRITON=1`` is set. The trainer and the benchmark call it before the first optimiser step.
+    """
+    if os.environ.get("DOMADAPT_KEEP_TRITON", "") not in ("", "0"):
+        return False
+    if "triton" in sys.modules or "torch._dynamo" in sys.modules:
+        return False
+    xpu = getattr(torch, "xpu", None)
+    if torch.cuda.is_available() or (xpu is not None and xpu.is_available()):
+        return False
+    sys.modules["triton"] = None  # `import triton` now raises ImportError, as where it is not installed
+    return True
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:

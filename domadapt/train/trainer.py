@@ -29,11 +29,24 @@ from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, TrainingError
 from ..recipe import Recipe, dump_recipe
 from .checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
-from .precision import Precision, resolve_device, resolve_precision
+from .precision import Precision, resolve_device, resolve_precision, skip_unusable_triton
 from .progress import TrainProgress
 from .visuals import save_grid
 
 __all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep"]
+
+
+FUSED_ADAM_DEVICES = ("cpu", "cuda")
+
+
+def make_adam(params, lr: float, betas: tuple[float, float], device: torch.device) -> torch.optim.Adam:
+    """``torch.optim.Adam`` with its fused kernel where the device has one (CPU, CUDA), else the default kernel.
+
+    The update is Adam's either way (results agree to float rounding); the fused kernel does a parameter's whole
+    update in one pass. Measured on a 2-core CPU for the 11.4M parameters of one CycleGAN generator: 9 ms a step
+    against 54 ms for the default (per-parameter) kernel and 42 ms for ``foreach``.
+    """
+    return torch.optim.Adam(params, lr=lr, betas=betas, fused=device.type in FUSED_ADAM_DEVICES)
 
 
 def build_method(recipe: Recipe) -> nn.Module:
@@ -117,6 +130,8 @@ class Trainer:
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         self.device = resolve_device(cfg.device, self.local_rank)
+        if self.device.type == "cpu":
+            skip_unusable_triton()  # before torch.optim's first step imports torch._dynamo
         self.precision: Precision = resolve_precision(cfg.precision, self.device)
         self.checkpoint_path = self.run_dir / "checkpoints" / "last.pt"
 
@@ -182,8 +197,8 @@ class Trainer:
         g_params = list(gen_step.parameters())
         d_params = list(disc_step.parameters())
         betas = (cfg.beta1, cfg.beta2)
-        opt_g = torch.optim.Adam(g_params, lr=cfg.lr, betas=betas)
-        opt_d = torch.optim.Adam(d_params, lr=cfg.lr, betas=betas) if d_params and disc_step.losses else None
+        opt_g = make_adam(g_params, cfg.lr, betas, self.device)
+        opt_d = make_adam(d_params, cfg.lr, betas, self.device) if d_params and disc_step.losses else None
         sched_g = torch.optim.lr_scheduler.LambdaLR(opt_g, self._lr_factor)
         sched_d = torch.optim.lr_scheduler.LambdaLR(opt_d, self._lr_factor) if opt_d else None
         scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
