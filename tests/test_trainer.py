@@ -147,6 +147,31 @@ def test_bf16_autocast_and_channels_last_match_fp32():
             assert bf[k] == pytest.approx(ref[k], rel=0.05, abs=0.02), k
 
 
+def _generator_step_grads(data: dict, batch: int, channels_last: bool) -> torch.Tensor:
+    recipe = parse_recipe(data)
+    torch.manual_seed(0)
+    method = build_method(recipe)
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    method = method.to(memory_format=fmt)
+    gen = GeneratorStep(method, [(s.name, s.weight, s.cls(s.config)) for s in recipe.losses])
+    g = torch.Generator().manual_seed(1)
+    x_a, x_b = ((torch.rand(batch, 1, 16, 16, generator=g) * 2 - 1).contiguous(memory_format=fmt) for _ in range(2))
+    total, _, _ = gen(x_a, x_b)
+    total.backward()
+    return torch.cat([p.grad.flatten() for p in gen.parameters() if p.grad is not None])
+
+
+@pytest.mark.parametrize("batch", [1, 2])
+def test_channels_last_generator_step_has_the_gradients_of_the_contiguous_one(batch):
+    # At batch 1 PyTorch's own instance norm got these wrong in a channels-last generator (see nets.InstanceNorm2d)
+    data = tiny_recipe_data(method={"name": "mdi", "ngf": 8, "nef": 8, "ndf": 8, "n_blocks": 2,
+                                    "invariant_blocks": 3, "n_layers_d": 2})
+    ref = _generator_step_grads(data, batch, channels_last=False)
+    cl = _generator_step_grads(data, batch, channels_last=True)
+    assert ref.norm() > 0
+    assert (cl - ref).norm() <= 1e-4 * ref.norm()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -298,7 +323,11 @@ print(kept_out, has_triton_package(), sys.modules.get("triton") is not None)
 def test_triton_is_kept_out_of_a_process_without_a_gpu_unless_asked(keep):
     if torch.cuda.is_available():
         pytest.skip("a GPU is visible: triton is wanted here")
-    pytest.importorskip("triton")  # installed with the CUDA wheels; without it there is nothing to keep out
+    import importlib.metadata
+    try:  # installed with the CUDA wheels; without it there is nothing to keep out
+        importlib.metadata.distribution("triton")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("triton is not installed")
     env = {**os.environ, "DOMADAPT_KEEP_TRITON": keep}
     out = subprocess.run([sys.executable, "-c", _TRITON_PROBE], capture_output=True, text=True, env=env,
                          check=True).stdout.split()

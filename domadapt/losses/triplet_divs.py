@@ -31,9 +31,14 @@ def triplet_hinge(anchor: torch.Tensor, positive: torch.Tensor, negative: torch.
     """The triplet hinge of Eq. (5), averaged (see the module docstring for ``distance``)."""
     anchor, positive, negative = anchor.float(), positive.float(), negative.float()
     if distance == "sample":
-        anchor, positive, negative = (t.flatten(1) for t in (anchor, positive, negative))
-    d_pos = F.pairwise_distance(anchor, positive, p=p, eps=eps)
-    d_neg = F.pairwise_distance(anchor, negative, p=p, eps=eps)
+        # ||a - b + eps|| over every axis but the batch, as pairwise_distance on flattened maps computes it, but
+        # without flattening: that would copy a channels-last map and send its gradient back channels-first
+        dims = tuple(range(1, anchor.dim()))
+        d_pos = torch.linalg.vector_norm(anchor - positive + eps, ord=p, dim=dims)
+        d_neg = torch.linalg.vector_norm(anchor - negative + eps, ord=p, dim=dims)
+    else:
+        d_pos = F.pairwise_distance(anchor, positive, p=p, eps=eps)
+        d_neg = F.pairwise_distance(anchor, negative, p=p, eps=eps)
     return torch.clamp(d_pos - d_neg + margin, min=0).mean()
 
 

@@ -22,7 +22,7 @@ import torch
 
 from ..config import bounded
 from ..nets import (CheckpointLevel, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights,
-                    set_checkpointing)
+                    keep_grad_channels_last, set_checkpointing)
 from .base import Context, Method, check_domain, check_gan_image_size
 
 
@@ -38,6 +38,7 @@ class MDIContext(Context):
             (y1, f1), (y2, f2) = M(first), M(second)
             return y1, y2, f1, f2
         y, f = M(torch.cat([first, second]))
+        keep_grad_channels_last(f)  # the slices below would send its gradient back channels-first
         n = first.shape[0]
         return y[:n], y[n:], f[:n], f[n:]
 

@@ -5,7 +5,8 @@ ICRA 2020) for the papers each follows.
 """
 
 from domadapt.nets.cyclegan import (CheckpointLevel, InstanceNorm2d, NLayerDiscriminator, ReflectionPad2d, ResnetBlock,
-                                    ResnetGenerator, get_norm_layer, init_weights, set_checkpointing)
+                                    ResnetGenerator, get_norm_layer, init_weights, keep_grad_channels_last,
+                                    set_checkpointing)
 from domadapt.nets.invariant import InvariantModel, self_abstraction, whiten
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "set_checkpointing",
     "get_norm_layer",
     "init_weights",
+    "keep_grad_channels_last",
     "self_abstraction",
     "whiten",
 ]
