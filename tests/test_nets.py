@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from domadapt.nets import (
-    InstanceNorm2d, InvariantModel, NLayerDiscriminator, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights,
+    InstanceNorm2d, InvariantModel, NLayerDiscriminator, keep_grad_channels_last, ResnetBlock, ResnetGenerator, get_norm_layer, init_weights,
     self_abstraction, whiten,
 )
 
@@ -215,6 +215,20 @@ def test_channels_last_instance_norm_matches_stock_forward_and_backward(batch, g
     torch.testing.assert_close(cl_x.grad, ref_x.grad, atol=1e-5, rtol=0)
     # whatever layout the gradient arrives in, the input's gradient leaves channels-last
     assert cl_x.grad.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_keep_grad_channels_last_turns_a_sliced_gradient_channels_last_and_leaves_other_tensors_alone():
+    seen = {}
+    x = torch.randn(4, 3, 5, 5).contiguous(memory_format=torch.channels_last).requires_grad_()
+    for name, fmt in (("channels_last", torch.channels_last), ("contiguous", torch.contiguous_format)):
+        t = x.contiguous(memory_format=fmt) * 2  # a non-leaf in that layout
+        assert keep_grad_channels_last(t) is t
+        t.register_hook(lambda g, name=name: seen.setdefault(name, g))  # runs after the one registered above
+        t[:2].sum().backward()  # slicing sends the gradient back channels-first
+    assert seen["channels_last"].is_contiguous(memory_format=torch.channels_last)
+    assert seen["contiguous"].is_contiguous() and not seen["contiguous"].is_contiguous(
+        memory_format=torch.channels_last)
+    torch.testing.assert_close(seen["channels_last"], seen["contiguous"])
 
 
 @pytest.mark.parametrize("input_format", [torch.contiguous_format, torch.channels_last])
