@@ -217,6 +217,15 @@ def test_channels_last_instance_norm_matches_stock_forward_and_backward(batch, g
     assert cl_x.grad.is_contiguous(memory_format=torch.channels_last)
 
 
+def test_channels_last_instance_norm_edge_shapes_behave_as_the_stock_op():
+    one_pixel = torch.randn(2, 4, 1, 1).contiguous(memory_format=torch.channels_last)
+    for norm in (nn.InstanceNorm2d(4), InstanceNorm2d(4)):  # the module refuses one pixel (no running stats)
+        with pytest.raises(ValueError, match="more than 1 spatial element"):
+            norm(one_pixel)
+    empty = torch.randn(0, 4, 3, 3).contiguous(memory_format=torch.channels_last)
+    assert InstanceNorm2d(4)(empty).shape == (0, 4, 3, 3)
+
+
 def test_keep_grad_channels_last_turns_a_sliced_gradient_channels_last_and_leaves_other_tensors_alone():
     seen = {}
     x = torch.randn(4, 3, 5, 5).contiguous(memory_format=torch.channels_last).requires_grad_()

@@ -65,15 +65,16 @@ class InstanceNorm2d(nn.InstanceNorm2d):
     channels-last, forward and backward on a 2-core AMX CPU): 162 ms against 230 ms at batch 1, 291 against 458 ms
     at batch 2 (``benchmarks/train_step.py`` measures the whole training step).
 
-    Other inputs (channels-first, affine or tracked statistics, one channel, not 4-D) take the stock path, with
-    one guard: PyTorch's own instance norm (2.14 on CPU) returns a wrong input gradient for a batch of one sample
-    whenever the gradient that reaches it is channels-last (``torch.autograd.gradcheck`` fails; more than one
-    sample, or one channel, is unaffected). That happens in a channels-last generator at batch 1, the CycleGAN
-    setting. On that path a hook hands the kernel a channels-first gradient.
+    Other inputs (channels-first, affine or tracked statistics, one channel, one pixel, empty, not 4-D) take the
+    stock path, with one guard: PyTorch's own instance norm (2.14 on CPU) returns a wrong input gradient for a
+    batch of one sample whenever the gradient that reaches it is channels-last (``torch.autograd.gradcheck``
+    fails; more than one sample, or one channel, is unaffected). That happens in a channels-last generator at
+    batch 1, the CycleGAN setting. On that path a hook hands the kernel a channels-first gradient.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         channels_last = (x.dim() == 4 and not self.affine and not self.track_running_stats and x.shape[1] > 1
+                         and x.shape[0] > 0 and x.shape[2] * x.shape[3] > 1
                          and x.is_contiguous(memory_format=torch.channels_last))
         if not channels_last:
             y = super().forward(x)
