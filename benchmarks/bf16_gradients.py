@@ -17,14 +17,14 @@ import copy
 
 
 def relative_errors(net, x, torch) -> tuple[float, list[tuple[str, float]]]:
-    weight = torch.randn(1, generator=torch.Generator().manual_seed(1))  # replaced below once the shape is known
+    weight = None  # the fixed loss weights, drawn once the output shape is known
     grads = {}
     for bf16 in (False, True):
         model = copy.deepcopy(net).to(memory_format=torch.channels_last)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             out = model(x.contiguous(memory_format=torch.channels_last))
         out = out[0] if isinstance(out, tuple) else out
-        if weight.shape != out.shape:
+        if weight is None:
             weight = torch.randn(out.shape, generator=torch.Generator().manual_seed(1))
         (out.float() * weight).sum().backward()
         grads[bf16] = {n: p.grad.detach().clone() for n, p in model.named_parameters()}
