@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import os
 import platform
@@ -73,8 +74,9 @@ def rss_split_kib() -> dict:
     return out
 
 
-def heap_in_use():
-    """glibc's bytes in use (mallinfo2: arenas + mmapped chunks), or None where there is no mallinfo2."""
+@functools.lru_cache(maxsize=1)
+def _mallinfo2():
+    """glibc's ``mallinfo2`` as a ctypes function (looked up once: it is sampled every millisecond), or None."""
     import ctypes
 
     class MallInfo2(ctypes.Structure):
@@ -86,6 +88,14 @@ def heap_in_use():
     except (OSError, AttributeError):
         return None
     fn.restype = MallInfo2
+    return fn
+
+
+def heap_in_use():
+    """glibc's bytes in use (mallinfo2: arenas + mmapped chunks), or None where there is no mallinfo2."""
+    fn = _mallinfo2()
+    if fn is None:
+        return None
     m = fn()
     return m.uordblks + m.hblkhd
 
@@ -115,10 +125,8 @@ def setup_torch(args):
     import torch
     from domadapt.train.precision import resolve_device, skip_unusable_triton
     torch.set_num_threads(args.threads)
-    device = resolve_device(args.device)
-    if device.type == "cpu":
-        skip_unusable_triton()  # as the trainer does
-    return torch, device
+    skip_unusable_triton()  # as the trainer does (a no-op where a GPU is visible)
+    return torch, resolve_device(args.device)
 
 
 def sync(torch, device):
@@ -151,9 +159,10 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
             pool.generator.manual_seed(recipe.seed * 1000 + i * 10 + j)
     gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
     t = recipe.train
-    # fast: the trainer's optimiser (fused Adam); released: torch's default Adam kernel, as the released code has
-    adam = (lambda ps: make_adam(ps, t.lr, (t.beta1, t.beta2), device)) if fast else (
-        lambda ps: torch.optim.Adam(ps, lr=t.lr, betas=(t.beta1, t.beta2)))
+    def adam(params):  # fast: the trainer's optimiser (fused Adam); released: torch's default kernel, as that code
+        betas = (t.beta1, t.beta2)
+        return make_adam(params, t.lr, betas, device) if fast else torch.optim.Adam(params, lr=t.lr, betas=betas)
+
     opt_g, opt_d = adam(gen_step.parameters()), adam(disc_step.parameters())
     scaler_g = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)
     scaler_d = torch.amp.GradScaler(device.type, enabled=precision.uses_scaler)

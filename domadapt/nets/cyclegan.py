@@ -73,12 +73,12 @@ class InstanceNorm2d(nn.InstanceNorm2d):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        channels_last = (x.dim() == 4 and not self.affine and not self.track_running_stats and x.shape[1] > 1
-                         and x.shape[0] > 0 and x.shape[2] * x.shape[3] > 1
-                         and x.is_contiguous(memory_format=torch.channels_last))
-        if not channels_last:
+        if x.dim() != 4 or x.shape[1] == 1:  # with one channel both layouts are the same memory
+            return super().forward(x)
+        if (self.affine or self.track_running_stats or x.shape[0] == 0 or x.shape[2] * x.shape[3] == 1
+                or not x.is_contiguous(memory_format=torch.channels_last)):
             y = super().forward(x)
-            if y.requires_grad and x.shape[0] == 1 and x.dim() == 4 and x.shape[1] > 1:
+            if y.requires_grad and x.shape[0] == 1:
                 y.register_hook(_channels_first_grad)
             return y
         if x.shape[0] == 1:

@@ -130,8 +130,7 @@ class Trainer:
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         self.device = resolve_device(cfg.device, self.local_rank)
-        if self.device.type == "cpu":
-            skip_unusable_triton()  # before torch.optim's first step imports torch._dynamo
+        skip_unusable_triton()  # where no GPU is visible; before torch.optim's first step imports torch._dynamo
         self.precision: Precision = resolve_precision(cfg.precision, self.device)
         self.checkpoint_path = self.run_dir / "checkpoints" / "last.pt"
 
