@@ -101,7 +101,7 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
         image_size=recipe.data.image_size, channels=recipe.data.channels, interpolation=recipe.data.interpolation,
         device=device, seed=recipe.seed,
         run_dir=run_dir, autocast=precision.autocast if precision is not None else contextlib.nullcontext,
-        progress=progress)
+        precision=precision, progress=progress)
 
 
 def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None, precision: Any = None,

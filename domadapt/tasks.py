@@ -43,6 +43,8 @@ class TaskEnv:
         seed: the recipe's seed; a task seeds its own head from it.
         run_dir: where the task may write files (plots, features), or ``None``.
         autocast: a factory of the precision context to run nets under.
+        precision: the run's resolved precision (``domadapt.train.precision.Precision``: ``dtype`` None for
+            fp32, ``uses_scaler`` for CUDA fp16), for tasks that train heads under it; ``None`` means fp32.
         progress: a factory ``progress(description, total)`` returning a context manager with ``advance()``.
     """
 
@@ -57,6 +59,7 @@ class TaskEnv:
     interpolation: str = "bilinear"
     run_dir: Path | None = None
     autocast: Callable[[], Any] = contextlib.nullcontext
+    precision: Any = None
     progress: Callable[[str, int], Any] | None = None
     batch_size: int = 256
 
@@ -93,6 +96,8 @@ class TaskResult:
     Attributes:
         task: the task name.
         rows: protocol -> headline metric name -> value (the table; values in percent where the paper's are).
+            A metric ``name`` with a companion ``name_std`` (a mean over repeated heads and its standard
+            deviation) prints as one column, ``mean ± std``.
         details: everything else worth keeping, JSON-serialisable.
         title: the table's title.
     """
@@ -106,6 +111,15 @@ class TaskResult:
         columns: list[str] = []
         for metrics in self.rows.values():
             columns += [c for c in metrics if c not in columns]
+        spread = {c for c in columns if f"{c}_std" in columns}
+        columns = [c for c in columns if not (c.endswith("_std") and c[:-4] in spread)]
+
+        def cell(metrics: dict[str, float], c: str) -> str:
+            if c not in metrics:
+                return "-"
+            if c in spread and f"{c}_std" in metrics:
+                return f"{metrics[c]:.1f} ± {metrics[f'{c}_std']:.1f}"
+            return f"{metrics[c]:.1f}"
         table = Table(title=self.title or self.task)
         table.add_column("protocol")
         for c in columns:
@@ -114,7 +128,7 @@ class TaskResult:
             name = PROTOCOL_TITLES.get(protocol, protocol)
             if protocol == "adapted":
                 name = f"Adapted ({method_name})"
-            table.add_row(name, *(f"{metrics[c]:.1f}" if c in metrics else "-" for c in columns))
+            table.add_row(name, *(cell(metrics, c) for c in columns))
         return table
 
     def to_dict(self) -> dict[str, Any]:

@@ -34,4 +34,4 @@ train:
   checkpoint_every: 2000
   sample_every: 2000
   log_every: 100
-task: {name: classification, net: se, epochs: 20, batch_size: 64, lr: 1.0e-3}
+task: {name: classification, net: se, epochs: 20, batch_size: 64, lr: 1.0e-3, repeats: 3}

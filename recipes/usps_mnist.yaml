@@ -50,3 +50,4 @@ task:
   batch_size: 64
   lr: 1.0e-3
   protocols: [source_only, adapted, target_only]
+  repeats: 3            # heads per protocol (seeds seed, seed+1, seed+2); the table shows mean ± std

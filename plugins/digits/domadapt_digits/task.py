@@ -12,8 +12,9 @@ Protocols, as in the unsupervised domain-adaptation literature (e.g. French, Mac
 
 The head sees exactly what :meth:`TaskEnv.raw` and :meth:`TaskEnv.encode` give, for both domains: no per-domain
 statistics are computed anywhere. The score reported is the last epoch's; the target test set never selects a
-model. Every protocol is seeded from ``env.seed`` alone, so a protocol's result does not depend on which others
-run, and the same seed gives the same numbers (up to nondeterministic GPU kernels).
+model. Every protocol is seeded from ``env.seed`` alone (its ``repeats`` heads from ``env.seed``, ``env.seed + 1``,
+...), so a protocol's result does not depend on which others run, and the same seed gives the same numbers (up to
+nondeterministic GPU kernels). Heads train under the run's mixed precision unless ``mixed_precision`` is off.
 """
 
 from __future__ import annotations
@@ -80,6 +81,12 @@ class ClassificationTask(Task):
             weight_decay: Adam's L2 weight decay.
             protocols: which protocols to run, in the order the table shows them.
             augment: shift training images by up to 2 pixels at random (never the test images).
+            repeats: heads trained per protocol, with seeds ``seed``, ``seed + 1``, ...; the table reports their
+                mean accuracy and its standard deviation. A head's accuracy under domain shift can move by
+                many points with its seed alone (docs/results.md), so one head's figure is a poor basis for
+                comparing protocols.
+            mixed_precision: train and score the heads under the run's mixed precision (bf16 / fp16 autocast,
+                channels_last, as ``train.precision`` resolved); ``false``: always fp32.
         """
 
         net: Literal["se", "lenet"] = "se"
@@ -89,12 +96,14 @@ class ClassificationTask(Task):
         weight_decay: float = bounded(0.0, min=0.0)
         protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
         augment: bool = False
+        repeats: int = bounded(1, min=1)
+        mixed_precision: bool = True
 
         def check(self) -> None:
             """Raise ValueError naming the first bad option (recipes get this through ``domadapt.config.build``)."""
             if self.net not in ("se", "lenet"):
                 raise ValueError(f"net is {self.net!r}; expected 'se' or 'lenet'")
-            for name in ("epochs", "batch_size"):
+            for name in ("epochs", "batch_size", "repeats"):
                 value = getattr(self, name)
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise ValueError(f"{name} is {value!r}; expected a positive integer")
@@ -172,59 +181,95 @@ class ClassificationTask(Task):
                               f"{env.target.num_classes}; classification needs the same classes in both", "data")
         return declared.pop() if declared else None
 
-    def _fit_and_score(self, env: TaskEnv, protocol: str, data: HeadInputs, num_classes: int) -> dict:
+    def _fit_and_score(self, env: TaskEnv, protocol: str, data: HeadInputs, num_classes: int, seed: int) -> dict:
         cfg = self.config
         device = torch.device(env.device)
         n = data.train_x.shape[0]
         steps = cfg.epochs * -(-n // cfg.batch_size)
+        dtype = getattr(env.precision, "dtype", None) if cfg.mixed_precision else None
+        # Reduced precision runs convolutions fastest channels_last (AMX on CPU, tensor cores on CUDA).
+        layout = torch.channels_last if dtype is not None else torch.contiguous_format
+        autocast = (torch.autocast(device_type=device.type, dtype=dtype) if dtype is not None
+                    else contextlib.nullcontext())
+        scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
         if device.type == "cuda":
             rng = torch.random.fork_rng(devices=[device.index if device.index is not None else
                                                  torch.cuda.current_device()])
         else:
             rng = torch.random.fork_rng(devices=[])
-        progress = env.progress(f"classification head ({protocol})", steps) if env.progress else None
+        title = f"classification head ({protocol})" if cfg.repeats == 1 else \
+            f"classification head ({protocol}, seed {seed})"
+        progress = env.progress(title, steps) if env.progress else None
         # fork_rng: seeding for the head must not change the random state of the caller (the core's run).
         with rng, (progress if progress is not None else contextlib.nullcontext()) as bar:
-            torch.manual_seed(env.seed)
-            shuffle = torch.Generator().manual_seed(env.seed)
+            torch.manual_seed(seed)
+            shuffle = torch.Generator().manual_seed(seed)
             head = create_classifier(cfg.net, in_channels=data.train_x.shape[1], num_classes=num_classes,
                                      image_size=tuple(data.train_x.shape[-2:])).to(device).float()
-            opt = torch.optim.Adam(head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+            head = head.to(memory_format=layout)
+            opt = torch.optim.Adam(head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+                                   fused=device.type in ("cpu", "cuda"))
             for epoch in range(cfg.epochs):
                 head.train()
                 for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
                     x = data.train_x[idx]
                     if cfg.augment:
                         x = translate(x, 2, shuffle)
-                    loss = F.cross_entropy(head(x.to(device)), data.train_y[idx].to(device))
+                    with autocast:
+                        logits = head(x.to(device).contiguous(memory_format=layout))
+                    loss = F.cross_entropy(logits.float(), data.train_y[idx].to(device))
                     if not torch.isfinite(loss):
                         raise TrainingError(f"classification head ({protocol}): loss became {loss.item()} in "
                                             f"epoch {epoch + 1}; try a smaller task.lr (now {cfg.lr})")
                     opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
+                    scaler.scale(loss).backward()
+                    scaler.step(opt)
+                    scaler.update()
                     if bar is not None:
                         bar.advance()
             # The last epoch's head is scored: no model selection on the target test set.
             head.eval()
-            with torch.no_grad():
-                pred = torch.cat([head(x.to(device)).argmax(1).cpu() for x in data.test_x.split(env.batch_size)])
+            with torch.no_grad(), autocast:
+                pred = torch.cat([head(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
+                                  for x in data.test_x.split(env.batch_size)])
         cm = confusion_matrix(pred, data.test_y, num_classes)
         return {
+            "seed": seed,
             "accuracy": accuracy(cm) * 100.0,
             "per_class_accuracy": json_floats(per_class_accuracy(cm), 100.0),
             "confusion_matrix": cm.tolist(),
-            "train_size": n,
-            "test_size": int(data.test_y.shape[0]),
         }
+
+    @staticmethod
+    def _summary(heads: list[dict], num_classes: int, train_size: int, test_size: int) -> dict:
+        """One protocol's figures over its heads: mean accuracy, its (sample) standard deviation, per-class
+        accuracy of the summed confusion matrix, the summed matrix, and every head's own figures."""
+        acc = torch.tensor([h["accuracy"] for h in heads], dtype=torch.float64)
+        cm = torch.zeros(num_classes, num_classes, dtype=torch.long)
+        for h in heads:
+            cm += torch.tensor(h["confusion_matrix"], dtype=torch.long)
+        out = {"accuracy": float(acc.mean())}
+        if len(heads) > 1:
+            out["accuracy_std"] = float(acc.std())
+        out.update({
+            "per_class_accuracy": json_floats(per_class_accuracy(cm), 100.0),
+            "confusion_matrix": cm.tolist(),
+            "train_size": train_size,
+            "test_size": test_size,
+        })
+        if len(heads) > 1:
+            out["heads"] = heads
+        return out
 
     def run(self, env: TaskEnv) -> TaskResult:
         """Train and score one head per configured protocol.
 
         Returns:
-            ``rows``: protocol -> ``{"accuracy": percent}``; ``details``: protocol -> accuracy, per-class accuracy
-            (percent, ``None`` for a class absent from the test set), confusion matrix (true rows, predicted
-            columns), train and test sizes.
+            ``rows``: protocol -> ``{"accuracy": percent}``, the mean over the ``repeats`` heads, with
+            ``"accuracy_std"`` (their sample standard deviation) when there are several; ``details``: protocol ->
+            accuracy (and its spread), per-class accuracy (percent, ``None`` for a class absent from the test set)
+            and confusion matrix (true rows, predicted columns) summed over the heads, train and test sizes, and
+            with several heads ``heads``: each head's seed, accuracy, per-class accuracy and confusion matrix.
 
         Raises:
             RecipeError, DataError, TrainingError: see :meth:`inputs`; a loss that is not finite.
@@ -241,9 +286,11 @@ class ClassificationTask(Task):
                     if int(labels.max()) >= k:
                         raise DataError(f"protocol {protocol!r}: a {name} label is {int(labels.max())} but the "
                                         f"sources declare {k} classes (labels 0-{k - 1})")
-                details[protocol] = self._fit_and_score(env, protocol, data, k)
+                heads = [self._fit_and_score(env, protocol, data, k, env.seed + i)
+                         for i in range(self.config.repeats)]
+                details[protocol] = self._summary(heads, k, data.train_x.shape[0], int(data.test_y.shape[0]))
         finally:
             self._raw.clear()  # the raw images can be large (60,000 MNIST digits); do not keep them
-        rows = {p: {"accuracy": d["accuracy"]} for p, d in details.items()}
+        rows = {p: {key: d[key] for key in ("accuracy", "accuracy_std") if key in d} for p, d in details.items()}
         title = f"Digit classification: {_short_name(env.source)} -> {_short_name(env.target)}"
         return TaskResult(task="classification", rows=rows, details=details, title=title)

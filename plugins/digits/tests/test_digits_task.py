@@ -189,3 +189,64 @@ def test_translate_keeps_shape_and_shifts_by_at_most_two():
         r, c = (img[0] == 1.0).nonzero()[0].tolist()
         assert abs(r - 8) <= 2 and abs(c - 8) <= 2
     assert torch.equal(translate(x, 0, torch.Generator()), x)
+
+
+def test_repeats_report_the_mean_and_spread_of_seeded_heads():
+    env = make_env(seed=3)
+    result = make_task(repeats=3, protocols=["source_only", "target_only"]).run(env)
+    for protocol in ("source_only", "target_only"):
+        d = result.details[protocol]
+        heads = d["heads"]
+        assert [h["seed"] for h in heads] == [3, 4, 5]
+        acc = torch.tensor([h["accuracy"] for h in heads], dtype=torch.float64)
+        assert result.rows[protocol]["accuracy"] == pytest.approx(float(acc.mean()))
+        assert result.rows[protocol]["accuracy_std"] == pytest.approx(float(acc.std()))
+        assert sum(map(sum, d["confusion_matrix"])) == 3 * d["test_size"] == 120
+        # Each head is exactly the head a single-head run with its seed trains.
+        for h in heads:
+            alone = make_task(protocols=[protocol]).run(make_env(seed=h["seed"])).details[protocol]
+            assert alone["accuracy"] == h["accuracy"] and alone["confusion_matrix"] == h["confusion_matrix"]
+    assert "heads" not in make_task(protocols=["source_only"]).run(env).details["source_only"]
+    assert "accuracy_std" not in make_task(protocols=["source_only"]).run(env).rows["source_only"]
+
+
+def test_table_prints_mean_and_spread_in_one_column():
+    from rich.console import Console
+
+    from domadapt.tasks import TaskResult
+
+    result = TaskResult("classification", {"source_only": {"accuracy": 54.71, "accuracy_std": 7.66},
+                                            "target_only": {"accuracy": 99.4}})
+    console = Console(width=80, record=True)
+    console.print(result.table())
+    text = console.export_text()
+    assert "54.7 ± 7.7" in text and "99.4" in text and "accuracy_std" not in text
+
+
+def test_heads_train_under_the_runs_bf16_precision(monkeypatch):
+    from domadapt.train.precision import Precision
+
+    bf16 = Precision("bf16", "cpu", torch.bfloat16)
+    seen = []
+    real = task_module.create_classifier
+
+    def recording(name, **kw):
+        net = real(name, **kw)
+        # The second convolution's input has 32 channels, so its layout is unambiguous.
+        net.features[4].register_forward_hook(lambda module, args, out: seen.append(
+            (out.dtype, args[0].is_contiguous(memory_format=torch.channels_last))))
+        return net
+
+    monkeypatch.setattr(task_module, "create_classifier", recording)
+    fast = make_task(epochs=8, protocols=["target_only"]).run(make_env(precision=bf16))
+    assert seen and all(s == (torch.bfloat16, True) for s in seen)
+    assert fast.rows["target_only"]["accuracy"] > 50.0  # it still learns the toy (chance is 10%)
+    seen.clear()
+    off = make_task(epochs=8, protocols=["target_only"], mixed_precision=False).run(make_env(precision=bf16))
+    assert seen and all(s == (torch.float32, False) for s in seen)
+    assert off.details == make_task(epochs=8, protocols=["target_only"]).run(make_env()).details  # plain fp32
+
+
+def test_config_rejects_zero_repeats():
+    with pytest.raises(RecipeError, match="task.repeats"):
+        build(ClassificationTask.Config, {"repeats": 0}, "task")
