@@ -40,12 +40,20 @@ PROTOCOLS = ("source_only", "adapted", "target_only")
 
 @dataclass
 class HeadInputs:
-    """What a protocol's head trains and is tested on: (N, C, H, W) float32 inputs and int64 labels, on CPU."""
+    """What a protocol's head trains and is tested on: (N, C, H, W) float32 inputs and int64 labels, on CPU.
+
+    ``source_test_x`` / ``source_test_y``: for the protocols that train on the source (``source_only``,
+    ``adapted``), the source test split prepared like the training inputs (raw, or encoded as domain A), when the
+    source has a non-empty, labelled test split; else ``None``. Scored as a check on the training domain only
+    (does the representation keep the classes?); it never selects anything.
+    """
 
     train_x: torch.Tensor
     train_y: torch.Tensor
     test_x: torch.Tensor
     test_y: torch.Tensor
+    source_test_x: torch.Tensor | None = None
+    source_test_y: torch.Tensor | None = None
 
 
 def translate(x: torch.Tensor, max_shift: int, generator: torch.Generator) -> torch.Tensor:
@@ -135,6 +143,15 @@ class ClassificationTask(Task):
             self._raw[key] = (images.float(), labels.long())
         return self._raw[key]
 
+    def _source_test(self, env: TaskEnv) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The source test split when it is non-empty and labelled, else ``None`` (it is optional)."""
+        if ("A", "test") not in self._raw:
+            images, labels = env.raw(env.source.load("test"))
+            if images.shape[0] == 0 or bool((labels < 0).any()):
+                return None
+            self._raw[("A", "test")] = (images.float(), labels.long())
+        return self._raw[("A", "test")]
+
     @staticmethod
     def _labelled(labels: torch.Tensor, where: str, protocol: str) -> torch.Tensor:
         if bool((labels < 0).any()):
@@ -163,13 +180,19 @@ class ClassificationTask(Task):
             return HeadInputs(train_x, self._labelled(train_y, "the target train split", protocol), test_x, test_y)
         train_x, train_y = self._load(env, "A", "train")
         self._labelled(train_y, "the source train split", protocol)
+        source_test = self._source_test(env)
+        source_x = source_test[0] if source_test is not None else None
         if protocol == "adapted":
             train_x, test_x = env.encode(train_x, "A"), env.encode(test_x, "B")
             if train_x.ndim != 4 or train_x.shape[1:] != test_x.shape[1:]:
                 raise RecipeError(f"method {env.method_name!r} encodes domain A to {tuple(train_x.shape[1:])} and "
                                   f"domain B to {tuple(test_x.shape[1:])}; the classification task needs (C, H, W) "
                                   f"feature maps of one shape for both domains", "task")
-        return HeadInputs(train_x.float(), train_y, test_x.float(), test_y)
+            if source_x is not None:
+                source_x = env.encode(source_x, "A")
+        return HeadInputs(train_x.float(), train_y, test_x.float(), test_y,
+                          source_x.float() if source_x is not None else None,
+                          source_test[1] if source_test is not None else None)
 
     # ---- training -----------------------------------------------------------------------------------------------
 
@@ -229,16 +252,24 @@ class ClassificationTask(Task):
                         bar.advance()
             # The last epoch's head is scored: no model selection on the target test set.
             head.eval()
-            with torch.no_grad(), autocast:
-                pred = torch.cat([head(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
-                                  for x in data.test_x.split(env.batch_size)])
+
+            def predict(images: torch.Tensor) -> torch.Tensor:
+                with torch.no_grad(), autocast:
+                    return torch.cat([head(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
+                                      for x in images.split(env.batch_size)])
+
+            pred = predict(data.test_x)
+            source_pred = predict(data.source_test_x) if data.source_test_x is not None else None
         cm = confusion_matrix(pred, data.test_y, num_classes)
-        return {
+        out = {
             "seed": seed,
             "accuracy": accuracy(cm) * 100.0,
             "per_class_accuracy": json_floats(per_class_accuracy(cm), 100.0),
             "confusion_matrix": cm.tolist(),
         }
+        if source_pred is not None:
+            out["source_test_accuracy"] = float((source_pred == data.source_test_y).double().mean()) * 100.0
+        return out
 
     @staticmethod
     def _summary(heads: list[dict], num_classes: int, train_size: int, test_size: int) -> dict:
@@ -251,6 +282,9 @@ class ClassificationTask(Task):
         out = {"accuracy": float(acc.mean())}
         if len(heads) > 1:
             out["accuracy_std"] = float(acc.std())
+        if all("source_test_accuracy" in h for h in heads):
+            out["source_test_accuracy"] = float(torch.tensor([h["source_test_accuracy"] for h in heads],
+                                                             dtype=torch.float64).mean())
         out.update({
             "per_class_accuracy": json_floats(per_class_accuracy(cm), 100.0),
             "confusion_matrix": cm.tolist(),
@@ -268,7 +302,9 @@ class ClassificationTask(Task):
             ``rows``: protocol -> ``{"accuracy": percent}``, the mean over the ``repeats`` heads, with
             ``"accuracy_std"`` (their sample standard deviation) when there are several; ``details``: protocol ->
             accuracy (and its spread), per-class accuracy (percent, ``None`` for a class absent from the test set)
-            and confusion matrix (true rows, predicted columns) summed over the heads, train and test sizes, and
+            and confusion matrix (true rows, predicted columns) summed over the heads, train and test sizes, for
+            the protocols trained on the source ``source_test_accuracy`` (mean over the heads, on the source test
+            split prepared like their training inputs; present when that split is non-empty and labelled), and
             with several heads ``heads``: each head's seed, accuracy, per-class accuracy and confusion matrix.
 
         Raises:

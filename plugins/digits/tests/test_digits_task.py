@@ -100,7 +100,7 @@ def test_adapted_routes_domains_and_uses_encoded_channels():
     data = task.inputs(env, "adapted")
     raw_src, _ = env.raw(env.source.load("train"))
     raw_tgt, _ = env.raw(env.target.load("test"))
-    assert method.domains == ["A", "B"]
+    assert method.domains == ["A", "B", "A"]  # source train, target test, source test (the training-domain check)
     assert data.train_x.shape[1] == 3 and torch.equal(data.train_x, (raw_src + 1).repeat(1, 3, 1, 1))
     assert torch.equal(data.test_x, (raw_tgt - 1).repeat(1, 3, 1, 1))
     assert task.run(env).details["adapted"]["test_size"] == 40  # a 3-channel head was built and scored
@@ -124,7 +124,8 @@ def test_input_normalisation_is_identical_across_domains(monkeypatch):
     task = make_task(protocols=["source_only", "target_only", "adapted"])
     task.run(env)
     source_only, target_only, adapted = seen.values()
-    assert len(source_only) == len(target_only) == len(adapted)
+    # source_only and adapted also score the source test split, after the target test split.
+    assert len(source_only) == len(adapted) == len(target_only) + 1
     for a, b, c in zip(source_only, target_only, adapted):
         assert torch.equal(a, b) and torch.equal(a, c)  # training and test batches alike
     # What the head sees is exactly the core's preparation, [0, 1] -> [-1, 1], and nothing else.
@@ -250,3 +251,27 @@ def test_heads_train_under_the_runs_bf16_precision(monkeypatch):
 def test_config_rejects_zero_repeats():
     with pytest.raises(RecipeError, match="task.repeats"):
         build(ClassificationTask.Config, {"repeats": 0}, "task")
+
+
+def test_source_test_accuracy_checks_the_training_domain():
+    method = Routed()
+    result = make_task(epochs=8, repeats=2).run(make_env(method=method))
+    for protocol in ("source_only", "adapted"):
+        d = result.details[protocol]
+        heads = [h["source_test_accuracy"] for h in d["heads"]]
+        assert d["source_test_accuracy"] == pytest.approx(sum(heads) / 2)
+        assert d["source_test_accuracy"] > 50.0  # the toy's source test split is the training distribution
+    assert "source_test_accuracy" not in result.details["target_only"]
+    # The adapted head is checked on source test images encoded as domain A, as its training images were.
+    assert method.domains == ["A", "B", "A"]
+    unlabelled = BarSource(BarSource.Config(labelled=False))
+
+    class LabelledTrainOnly(DataSource):
+        description = "bars with an unlabelled test split"
+        num_classes = 10
+
+        def load(self, split):
+            return BarSource().load(split) if split == "train" else unlabelled.load(split)
+
+    env = make_env(source=LabelledTrainOnly())
+    assert "source_test_accuracy" not in make_task(protocols=["source_only"]).run(env).details["source_only"]
