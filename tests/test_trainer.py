@@ -20,7 +20,7 @@ from domadapt.losses.base import ConstraintLoss
 from domadapt.recipe import parse_recipe
 from domadapt.testing import tiny_recipe_data
 from domadapt.train.checkpoint import load_checkpoint, save_checkpoint
-from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, Trainer, build_method
+from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, Trainer, build_method, load_method
 
 
 def _losses_by_step(run_dir: Path) -> dict[int, dict[str, float]]:
@@ -83,6 +83,23 @@ def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     state = load_checkpoint(tmp_path / "nan" / "checkpoints" / "last.pt")
     assert state["step"] == 2  # written before the bad step, and intact
     registry.refresh(registrations=True)
+
+
+@pytest.mark.parametrize("channels_last", [True, False])
+def test_loaded_method_encodes_exactly_as_the_fitted_one_under_bf16(tmp_path, channels_last):
+    # `domadapt eval` must reproduce the fit's table: the reloaded nets take the layout they trained in, since
+    # bf16 convolutions round differently per layout.
+    data = tiny_recipe_data()
+    data["train"].update(precision="bf16", channels_last=channels_last)
+    trainer, run = _train(tmp_path, "run", data)
+    loaded = load_method(trainer.recipe, run, "cpu")
+    # Conv weights whose layout is unambiguous (more than one input channel, kernels larger than 1x1).
+    layouts = {p.is_contiguous(memory_format=torch.channels_last) for p in loaded.parameters() if p.ndim == 4
+               and p.shape[1] > 1 and p.shape[2] * p.shape[3] > 1}
+    assert layouts == {channels_last}
+    x = torch.rand(5, 1, 16, 16) * 2 - 1
+    with torch.no_grad(), torch.autocast("cpu", torch.bfloat16):
+        assert torch.equal(loaded.encode(x, "B"), trainer.method.encode(x, "B"))
 
 
 def test_checkpoints_load_with_weights_only_and_refuse_code(tmp_path):

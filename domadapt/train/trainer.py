@@ -360,6 +360,10 @@ class Trainer:
 def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str = "cpu") -> nn.Module:
     """The trained method of a run directory, from its last checkpoint, in eval mode.
 
+    The nets take the memory format they trained in (``train.channels_last``), as the method that ``fit`` hands
+    its task has: reduced-precision convolutions round differently per layout, so a contiguous copy would encode
+    bf16 runs slightly differently and ``domadapt eval`` would not reproduce the fit's table.
+
     Raises:
         CheckpointError: when the run has no checkpoint or it does not fit the recipe's nets.
     """
@@ -372,4 +376,7 @@ def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str 
         method.load_state_dict(state["method"])
     except RuntimeError as exc:
         raise CheckpointError(f"{path} does not fit this recipe's nets: {str(exc).splitlines()[0]}") from None
-    return method.to(device).eval()
+    method = method.to(device)
+    if recipe.train.channels_last:
+        method = method.to(memory_format=torch.channels_last)
+    return method.eval()
