@@ -1,0 +1,37 @@
+"""The accelerator check script's checks, run on CPU (the script is made for a GPU machine lent for minutes)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+import torch
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "device_check.py"
+
+
+@pytest.fixture()
+def device_check():
+    spec = importlib.util.spec_from_file_location("device_check", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.RESULTS.clear()
+    return module
+
+
+def test_norm_check_passes_for_domadapts_norm_and_catches_the_stock_batch1_bug(device_check, monkeypatch):
+    device_check.check_norm(torch.device("cpu"))
+    assert [ok for _, ok, _ in device_check.RESULTS] == [True]
+    # PyTorch's own instance norm returns a wrong input gradient at batch 1 for a channels-last gradient on CPU.
+    monkeypatch.setattr(device_check, "InstanceNorm2d", torch.nn.InstanceNorm2d)
+    device_check.check_norm(torch.device("cpu"))
+    assert device_check.RESULTS[-1][1] is False
+
+
+def test_precision_check_runs_the_trainer_and_compares_the_first_step(device_check, tmp_path):
+    device_check.check_precisions(torch.device("cpu"), tmp_path)
+    names = [name for name, _, _ in device_check.RESULTS]
+    assert names == ["precision:fp32", "precision:bf16"]
+    assert all(ok for _, ok, _ in device_check.RESULTS), device_check.RESULTS
+    assert (tmp_path / "bf16_channels_last" / "checkpoints" / "last.pt").exists()
