@@ -23,6 +23,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "plugins" / "digits"))
 
 from domadapt.train.precision import cpu_has_native_bf16, skip_unusable_triton  # noqa: E402
+from domadapt.train.trainer import make_adam  # noqa: E402
 from domadapt_digits.nets import create_classifier  # noqa: E402
 
 VARIANTS = {
@@ -37,7 +38,7 @@ def epoch_seconds(dtype, layout, x: torch.Tensor, y: torch.Tensor, batch: int, n
     torch.manual_seed(seed)
     head = create_classifier(net, in_channels=x.shape[1], num_classes=10, image_size=x.shape[-1])
     head = head.to(device).to(memory_format=layout)
-    opt = torch.optim.Adam(head.parameters(), lr=1e-3, fused=device.type in ("cpu", "cuda"))
+    opt = make_adam(head.parameters(), 1e-3, (0.9, 0.999), device)  # as the classification task builds it
     order = torch.randperm(x.shape[0], generator=torch.Generator().manual_seed(seed))
     if device.type == "cuda":
         torch.cuda.synchronize()

@@ -39,20 +39,30 @@ __all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep"]
 FUSED_ADAM_DEVICES = ("cpu", "cuda")
 
 
-def make_adam(params, lr: float, betas: tuple[float, float], device: torch.device) -> torch.optim.Adam:
+def make_adam(params, lr: float, betas: tuple[float, float], device: torch.device,
+              weight_decay: float = 0.0) -> torch.optim.Adam:
     """``torch.optim.Adam`` with its fused kernel where the device has one (CPU, CUDA), else the default kernel.
 
     The update is Adam's either way (results agree to float rounding); the fused kernel does a parameter's whole
     update in one pass. Measured on a 2-core CPU for the 11.4M parameters of one CycleGAN generator: 9 ms a step
     against 54 ms for the default (per-parameter) kernel and 42 ms for ``foreach``.
     """
-    return torch.optim.Adam(params, lr=lr, betas=betas, fused=device.type in FUSED_ADAM_DEVICES)
+    return torch.optim.Adam(params, lr=lr, betas=betas, weight_decay=weight_decay,
+                            fused=device.type in FUSED_ADAM_DEVICES)
 
 
 def build_method(recipe: Recipe) -> nn.Module:
     """The recipe's method with freshly initialised nets (seeded by the recipe's seed)."""
     torch.manual_seed(recipe.seed)
     return recipe.method.cls(recipe.method.config, channels=recipe.data.channels)
+
+
+def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str) -> nn.Module:
+    """``method`` on ``device``, in the memory format the recipe trains in (``train.channels_last``)."""
+    method = method.to(device)
+    if recipe.train.channels_last:
+        method = method.to(memory_format=torch.channels_last)
+    return method
 
 
 class GeneratorStep(nn.Module):
@@ -181,9 +191,7 @@ class Trainer:
         """
         self._init_distributed()
         r, cfg = self.recipe, self.recipe.train
-        method = build_method(r).to(self.device)
-        if cfg.channels_last:
-            method = method.to(memory_format=torch.channels_last)
+        method = place_method(build_method(r), r, self.device)
         losses = [(spec.name, spec.weight, spec.cls(spec.config)) for spec in r.losses]
         for i, (_, _, loss) in enumerate(losses):
             for j, pool in enumerate(getattr(loss, "pools", {}).values()):
@@ -376,7 +384,4 @@ def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str 
         method.load_state_dict(state["method"])
     except RuntimeError as exc:
         raise CheckpointError(f"{path} does not fit this recipe's nets: {str(exc).splitlines()[0]}") from None
-    method = method.to(device)
-    if recipe.train.channels_last:
-        method = method.to(memory_format=torch.channels_last)
-    return method.eval()
+    return place_method(method, recipe, device).eval()

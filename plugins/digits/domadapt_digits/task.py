@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from domadapt.config import bounded
 from domadapt.errors import DataError, RecipeError, TrainingError
 from domadapt.tasks import Task, TaskEnv, TaskResult
+from domadapt.train.trainer import make_adam
 
 from .metrics import accuracy, confusion_matrix, json_floats, per_class_accuracy
 from .nets import create_classifier
@@ -209,12 +210,11 @@ class ClassificationTask(Task):
         device = torch.device(env.device)
         n = data.train_x.shape[0]
         steps = cfg.epochs * -(-n // cfg.batch_size)
-        dtype = getattr(env.precision, "dtype", None) if cfg.mixed_precision else None
+        precision = env.precision if cfg.mixed_precision and getattr(env.precision, "dtype", None) else None
         # Reduced precision runs convolutions fastest channels_last (AMX on CPU, tensor cores on CUDA).
-        layout = torch.channels_last if dtype is not None else torch.contiguous_format
-        autocast = (torch.autocast(device_type=device.type, dtype=dtype) if dtype is not None
-                    else contextlib.nullcontext())
-        scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
+        layout = torch.channels_last if precision is not None else torch.contiguous_format
+        autocast = precision.autocast if precision is not None else contextlib.nullcontext
+        scaler = torch.amp.GradScaler(device.type, enabled=precision is not None and precision.uses_scaler)
         if device.type == "cuda":
             rng = torch.random.fork_rng(devices=[device.index if device.index is not None else
                                                  torch.cuda.current_device()])
@@ -230,15 +230,14 @@ class ClassificationTask(Task):
             head = create_classifier(cfg.net, in_channels=data.train_x.shape[1], num_classes=num_classes,
                                      image_size=tuple(data.train_x.shape[-2:])).to(device).float()
             head = head.to(memory_format=layout)
-            opt = torch.optim.Adam(head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
-                                   fused=device.type in ("cpu", "cuda"))
+            opt = make_adam(head.parameters(), cfg.lr, (0.9, 0.999), device, weight_decay=cfg.weight_decay)
             for epoch in range(cfg.epochs):
                 head.train()
                 for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
                     x = data.train_x[idx]
                     if cfg.augment:
                         x = translate(x, 2, shuffle)
-                    with autocast:
+                    with autocast():
                         logits = head(x.to(device).contiguous(memory_format=layout))
                     loss = F.cross_entropy(logits.float(), data.train_y[idx].to(device))
                     if not torch.isfinite(loss):
@@ -254,7 +253,7 @@ class ClassificationTask(Task):
             head.eval()
 
             def predict(images: torch.Tensor) -> torch.Tensor:
-                with torch.no_grad(), autocast:
+                with torch.no_grad(), autocast():
                     return torch.cat([head(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
                                       for x in images.split(env.batch_size)])
 
