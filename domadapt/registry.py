@@ -32,12 +32,13 @@ GROUPS: dict[str, str] = {
     "datasets": "domadapt.datasets",
     "tasks": "domadapt.tasks",
     "descriptors": "domadapt.descriptors",
+    "heads": "domadapt.heads",
 }
 AUTOLOAD_ENV = "DOMADAPT_NO_PLUGIN_AUTOLOAD"
 LOCAL = "<local>"
 UNKNOWN_DISTRIBUTION = "<unknown distribution>"
 _SINGULAR = {"methods": "method", "losses": "loss", "datasets": "dataset", "tasks": "task",
-             "descriptors": "descriptor"}
+             "descriptors": "descriptor", "heads": "head"}
 T = TypeVar("T")
 
 

@@ -25,7 +25,7 @@ from rich.table import Table
 from torch.utils.data import DataLoader, Dataset
 
 from .data.base import TensorImages
-from .data.transforms import Size, prepare
+from .data.transforms import Size, carry_target, prepare, resize_target, size_hw
 
 __all__ = ["Task", "TaskEnv", "TaskResult", "PROTOCOL_TITLES", "Batches", "collate_targets", "dataset_targets",
            "NATIVE"]
@@ -81,7 +81,8 @@ def dataset_targets(dataset: Dataset) -> Any:
 
 
 class Batches:
-    """A re-iterable stream of image batches: every iteration yields float32 CPU tensors (B, C, H, W) anew.
+    """A re-iterable stream of image batches: every iteration yields float32 CPU tensors (B, C, H, W) anew (with
+    ``with_targets``, ``(images, targets)`` pairs, the targets collated by :func:`collate_targets`).
 
     Args:
         batches: a zero-argument callable returning a fresh iterator of batches.
@@ -145,15 +146,34 @@ class TaskEnv:
     num_workers: int = 0
     log: Callable[[str], None] = print
 
+    def _size(self, size: Any) -> Any:
+        return self.image_size if size is _RECIPE else (None if size == NATIVE else size)
+
     def _prepare(self, x: torch.Tensor, size: Any = _RECIPE) -> torch.Tensor:
-        size = self.image_size if size is _RECIPE else (None if size == NATIVE else size)
-        return prepare(x, self.channels, size, self.interpolation)
+        return prepare(x, self.channels, self._size(size), self.interpolation)
+
+    def prepare_item(self, image: torch.Tensor, target: Any, size: Any = _RECIPE) -> tuple[torch.Tensor, Any]:
+        """One item prepared as the method sees it: the image as :meth:`batches` gives it, and every spatial part
+        of the target (a mask) resized with it by nearest neighbour (never interpolated or cast); other targets
+        unchanged.
+
+        Raises:
+            ValueError: when a mask's height and width differ from its image's.
+        """
+        hw = self._size(size)
+        out = self._prepare(image, size)
+        if hw is not None:
+            target = carry_target(target, tuple(image.shape[-2:]), lambda m: resize_target(m, size_hw(hw)))
+        else:
+            carry_target(target, tuple(image.shape[-2:]), lambda m: m)  # checks the sizes agree
+        return out, target
 
     def targets(self, dataset: Dataset) -> Any:
         """Every item's target, collated by kind: :func:`dataset_targets`."""
         return dataset_targets(dataset)
 
-    def batches(self, dataset: Dataset, size: Any = _RECIPE, batch_size: int | None = None) -> Batches:
+    def batches(self, dataset: Dataset, size: Any = _RECIPE, batch_size: int | None = None,
+                with_targets: bool = False) -> Batches:
         """The images of ``dataset`` prepared as the method sees them ([-1, 1], the recipe's channels), in order,
         streamed in batches.
 
@@ -162,35 +182,44 @@ class TaskEnv:
             size: the size to resize to: the recipe's ``image_size`` by default, an int or (height, width), or
                 :data:`NATIVE` (as read).
             batch_size: images per batch (default ``self.batch_size``).
+            with_targets: yield ``(images, targets)``: the targets collated by kind, masks resized with their
+                images by nearest neighbour (:meth:`prepare_item`) and stacked, keeping their dtype.
         """
         bs = batch_size or self.batch_size
 
         def images_only(items):
             return torch.stack([self._prepare(img, size) for img, _ in items])
 
+        def with_target(items):
+            prepared = [self.prepare_item(img, target, size) for img, target in items]
+            return torch.stack([x for x, _ in prepared]), collate_targets([t for _, t in prepared])
+
         def run():
             loader = DataLoader(dataset, batch_size=bs, shuffle=False, num_workers=self.num_workers,
-                                collate_fn=images_only)
+                                collate_fn=with_target if with_targets else images_only)
             return iter(loader)
         return Batches(run, len(dataset))
 
     def encoded(self, dataset: Dataset, domain: str, size: Any = _RECIPE, batch_size: int | None = None,
-                towards: str | None = None) -> Batches:
+                towards: str | None = None, with_targets: bool = False) -> Batches:
         """``method.encode`` of every image of ``dataset`` as ``domain``, streamed in batches (float32, CPU);
-        see :meth:`batches` for ``size``. With ``towards`` (the domain of a reference set to compare with),
-        ``method.encode_towards`` instead. Each iteration encodes anew: nothing of the pass is kept."""
-        source = self.batches(dataset, size, batch_size)
+        see :meth:`batches` for ``size`` and ``with_targets``. With ``towards`` (the domain of a reference set to
+        compare with, or to train a head in), ``method.encode_towards`` instead. Each iteration encodes anew:
+        nothing of the pass is kept."""
+        source = self.batches(dataset, size, batch_size, with_targets=with_targets)
 
         @torch.no_grad()
         def run():
             for chunk in source:
+                x, targets = chunk if with_targets else (chunk, None)
                 with self.autocast():
-                    x = chunk.to(self.device)
+                    x = x.to(self.device)
                     y = self.method.encode(x, domain) if towards is None else \
                         self.method.encode_towards(x, domain, towards)
                 # Yield outside the autocast block: a generator suspended inside it would leave the consumer's
                 # code running under the run's autocast (its state is per thread, not per frame).
-                yield y.float().cpu()
+                y = y.float().cpu()
+                yield (y, targets) if with_targets else y
         return Batches(run, len(dataset))
 
     def raw(self, dataset: Dataset) -> tuple[torch.Tensor, Any]:

@@ -288,7 +288,7 @@ def test_create_passes_kwargs(monkeypatch):
 
 
 def test_unknown_kind_lists_the_five_kinds():
-    expected = r"^unknown plugin kind 'widgets'; expected one of: datasets, descriptors, losses, methods, tasks$"
+    expected = r"^unknown plugin kind 'widgets'; expected one of: datasets, descriptors, heads, losses, methods, tasks$"
     for call in (
         lambda: registry.list_names("widgets"),
         lambda: registry.load("widgets", "x"),

@@ -69,6 +69,8 @@ class DataSource:
     description: ClassVar[str] = ""
     num_classes: ClassVar[int | None] = None
     class_names: ClassVar[tuple[str, ...] | None] = None
+    # The splits :meth:`load` accepts; training reads ``train``. A source may offer more (``val``, ``test_day``).
+    splits: ClassVar[tuple[str, ...]] = SPLITS
 
     def __init__(self, config: Any = None):
         self.config = config if config is not None or self.Config is None else self.Config()
@@ -77,7 +79,8 @@ class DataSource:
         raise NotImplementedError
 
 
-def check_split(split: str, where: str) -> str:
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r} for {where}; expected one of {', '.join(SPLITS)}")
+def check_split(split: str, where: str, splits: tuple[str, ...] = SPLITS) -> str:
+    """``split`` when it is one of ``splits``; else ValueError naming it, ``where`` and the accepted ones."""
+    if split not in splits:
+        raise ValueError(f"unknown split {split!r} for {where}; expected one of {', '.join(splits)}")
     return split
