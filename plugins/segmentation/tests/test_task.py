@@ -1,0 +1,202 @@
+"""The segmentation task end to end: api.fit and api.evaluate on tiny synthetic driving scenes, the per-image CSV
+against the table, the rows' layout, and bad input stopped before training with one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from PIL import Image
+from typer.testing import CliRunner
+
+from domadapt.api import evaluate, fit
+from domadapt.cli import app
+from domadapt.errors import DataError, RecipeError
+from domadapt.recipe import parse_recipe
+from domadapt_segmentation.task import TABLE_TITLES, crop_rescale
+
+SCENES = {"name": "synthetic_driving", "size": [32, 48], "train": 8, "val": 2, "test": 4}
+TINY_MDI = {"name": "mdi", "ngf": 8, "nef": 8, "ndf": 8, "n_blocks": 1, "invariant_blocks": 1, "n_layers_d": 1}
+MDI_LOSSES = {"adversarial": {}, "cycle": {"weight": 10.0}, "domain": {}, "ssim_disc": {"weight": 0.1},
+              "triplet_divs": {"weight": 0.1}}
+NO_TRAINING = {"device": "cpu", "epochs": 1, "decay_epochs": 0}
+HEAD = {"epochs": 1, "batch_size": 4, "overlays": 2}
+COLUMNS = list(TABLE_TITLES.values()) + ["avg", "mIoU"]
+
+
+def recipe(task: dict | None = None, method: dict | None = None, losses: dict | None = None,
+           train: dict | None = None, source: dict | None = None, target: dict | None = None) -> dict:
+    """Plain recipe data; the identity method (nothing trained) unless ``method`` says otherwise."""
+    return {"name": "seg", "seed": 0,
+            "data": {"source": source or {**SCENES, "modality": "rgb"},
+                     "target": target or {**SCENES, "modality": "thermal"},
+                     "image_size": [32, 32], "load_size": [32, 48], "channels": 3},
+            "method": method or {"name": "identity"}, "losses": losses or {}, "train": train or NO_TRAINING,
+            "task": {"name": "segmentation", **HEAD, **(task or {})}}
+
+
+def quiet_fit(data: dict, run_dir: Path):
+    return fit(parse_recipe(data), run_dir, show_progress=False, log=lambda _: None)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def identity_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("seg") / "identity"
+    result = quiet_fit(recipe(), run_dir)
+    return run_dir, result
+
+
+def test_rows_follow_table_two(identity_run):
+    _, result = identity_run
+    rows = result.task.rows
+    assert list(rows) == ["source_only", "adapted", "target_only", "source_only.day", "adapted.day",
+                          "target_only.day", "source_only.night", "adapted.night", "target_only.night"]
+    for key, row in rows.items():
+        assert [c for c in COLUMNS if c in row] == list(row) and {"unlab", "avg", "mIoU"} <= set(row), key
+        assert all(0.0 <= v <= 100.0 for v in row.values()), key
+    titles = result.task.row_titles
+    assert titles["source_only"] == "Source only" and titles["adapted.night"] == "Identity (night)"
+
+
+def test_the_class_average_is_the_mean_of_the_nine_columns(identity_run):
+    _, result = identity_run
+    for key, row in result.task.rows.items():
+        present = [row[c] for c in TABLE_TITLES.values() if c in row]
+        assert row["avg"] == pytest.approx(sum(present) / len(present), abs=1e-9), key
+
+
+def test_identity_adapted_equals_source_only(identity_run):
+    # With the identity method, "adapted" trains on the same raw source images with the same seed.
+    _, result = identity_run
+    rows = result.task.rows
+    for suffix in ("", ".day", ".night"):
+        assert rows[f"adapted{suffix}"] == rows[f"source_only{suffix}"]
+
+
+def test_per_image_csv_lists_every_image_once_per_protocol_and_split(identity_run):
+    run_dir, _ = identity_run
+    rows = read_csv(run_dir / "segmentation" / "per_image.csv")
+    assert len(rows) == 3 * (4 + 2 + 2)  # three protocols, the test split and its day and night halves
+    day = {r["name"] for r in rows if r["split"] == "test_day"}
+    night = {r["name"] for r in rows if r["split"] == "test_night"}
+    assert day and night and not day & night
+    assert day | night == {r["name"] for r in rows if r["split"] == "test"}
+
+
+def test_per_image_pixel_accuracy_averages_to_the_splits_under_rtfnet(tmp_path):
+    # Under the RTFNet convention every pixel counts, and every scene has the same size: the split's pixel accuracy
+    # is the mean of its images'. (Under MFNet's, unlabeled ground truth is left out, so images weigh unequally.)
+    run_dir = tmp_path / "r"
+    result = quiet_fit(recipe({"protocols": ["target_only"], "convention": "rtfnet"}), run_dir)
+    rows = read_csv(run_dir / "segmentation" / "per_image.csv")
+    for split in ("test", "test_day", "test_night"):
+        mine = [float(r["pixel_accuracy"]) for r in rows if r["split"] == split]
+        scores = result.task.details["results"]["mfnet"]["target_only"]["splits"][split]["scores"]
+        assert sum(mine) / len(mine) == pytest.approx(scores["pixel_accuracy"], abs=1e-6)
+
+
+def test_overlays_and_metrics_json(identity_run):
+    run_dir, result = identity_run
+    for split in ("test", "test_day", "test_night"):
+        with Image.open(run_dir / "segmentation" / f"overlays_{split}.png") as im:
+            assert im.width > 200 and im.height > 100
+    saved = json.loads((run_dir / "metrics.json").read_text())
+    assert saved["rows"]["target_only"]["mIoU"] == pytest.approx(result.task.rows["target_only"]["mIoU"])
+    cm = saved["details"]["results"]["mfnet"]["target_only"]["splits"]["test"]["confusion_matrix"]
+    assert sum(map(sum, cm)) == 4 * 32 * 48  # every pixel of the four native-size test scenes, once
+
+
+def test_several_nets_key_rows_by_net(tmp_path):
+    result = quiet_fit(recipe({"net": ["mfnet", "segnet"], "protocols": ["source_only"],
+                               "test_splits": ["test"]}), tmp_path / "r")
+    assert list(result.task.rows) == ["mfnet:source_only", "segnet:source_only"]
+    assert result.task.row_titles["segnet:source_only"] == "SegNet Source only"
+
+
+@pytest.fixture(scope="module")
+def mdi_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("seg") / "mdi"
+    data = recipe({"protocols": ["adapted"], "test_splits": ["test", "test_night"]}, method=TINY_MDI,
+                  losses=MDI_LOSSES, train={"device": "cpu", "epochs": 1, "decay_epochs": 0, "batch_size": 2})
+    return run_dir, quiet_fit(data, run_dir)
+
+
+def test_mdi_heads_learn_from_one_channel_invariant_images(mdi_run):
+    _, result = mdi_run
+    info = result.task.details["results"]["mfnet"]["adapted"]
+    assert info["input_channels"] == 1 and info["input_size"] == [32, 48]  # native size, not the 32x32 crops
+    assert result.task.row_titles["adapted"] == "MDI"
+
+
+def test_eval_reproduces_fit_exactly(mdi_run, tmp_path):
+    run_dir, result = mdi_run
+    again = evaluate(run_dir, out=tmp_path / "again.json", log=lambda _: None)
+    assert again.rows == result.task.rows
+
+
+def test_cli_eval_task_segmentation(mdi_run, tmp_path):
+    run_dir, result = mdi_run
+    out = tmp_path / "again.json"
+    res = CliRunner().invoke(app, ["eval", "--task", "segmentation", "--run", str(run_dir), "--out", str(out),
+                                   "--set", "task.protocols=[adapted]", "-q"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["rows"]["adapted"] == pytest.approx(result.task.rows["adapted"])
+
+
+# ------------------------------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("task, fragment", [
+    ({"net": "unet"}, "unknown head 'unet'"),
+    ({"protocols": ["adapted", "oracle"]}, "unknown protocol 'oracle'"),
+    ({"test_splits": ["train"]}, "train_split 'train' is also in test_splits"),
+    ({"encode_size": "full"}, "encode_size 'full'"),
+    ({"convention": "voc"}, "convention"),
+])
+def test_bad_task_options_stop_before_the_run_directory(tmp_path, task, fragment):
+    with pytest.raises(RecipeError, match=fragment):
+        quiet_fit(recipe(task), tmp_path / "r")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_source_without_masks_is_one_line(tmp_path):
+    shapes = {"name": "synthetic_shapes"}
+    with pytest.raises((DataError, RecipeError)) as err:
+        quiet_fit(recipe(source=shapes, target=shapes), tmp_path / "r")
+    assert "\n" not in str(err.value)
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_split_the_source_lacks_is_named(tmp_path):
+    with pytest.raises(RecipeError, match=r"has no split 'test_dusk'"):
+        quiet_fit(recipe({"test_splits": ["test", "test_dusk"]}), tmp_path / "r")
+
+
+# ------------------------------------------------------------------------------------------------- the crop
+
+
+def test_crop_rescale_keeps_ids_and_the_pairing():
+    h, w = 20, 30
+    codes = torch.arange(h * w).reshape(h, w)
+    x = codes.float().unsqueeze(0)
+    mask = codes.clone()
+    g = torch.Generator().manual_seed(0)
+    seen = set()
+    for _ in range(10):
+        xc, mc = crop_rescale(x, mask, 0.1, g)
+        assert xc.shape == (1, h, w) and mc.shape == (h, w) and mc.dtype == torch.long
+        assert set(mc.unique().tolist()) <= set(codes.flatten().tolist())
+        # the crop never cuts more than 10 % at a side: the centre pixel survives
+        assert (mc == codes[h // 2, w // 2]).any()
+        seen.add((int(mc[0, 0]), int(mc[-1, -1])))
+    assert len(seen) > 1
+    same_x, same_m = crop_rescale(x, mask, 0.0, g)
+    assert same_x is x and same_m is mask
