@@ -99,7 +99,7 @@ def read_label(path: str | Path, size: tuple[int, int] | None = None, image: str
             mode = im.mode
             if mode not in _LABEL_MODES:
                 bands = len(im.getbands())
-                raise DataError(f"label {path} is a {mode} image with {bands} channel(s); an MFNet label is a "
+                raise DataError(f"label {path} has {bands} channel(s) (mode {mode}); an MFNet label is a "
                                 f"single-channel 8-bit PNG of class ids {_IDS}, not a colour rendering (use the "
                                 f"files of the dataset's labels/ folder)")
             if size is not None and (im.height, im.width) != tuple(size):
@@ -266,10 +266,10 @@ class MFNetSource(DataSource):
         if not path.is_file():
             if split in OPTIONAL_SPLITS:
                 part, mark = ("daytime", "D") if split == "test_day" else ("nighttime", "N")
-                raise DataError(f"MFNet list file {path} does not exist (the {split} split); copy it from a "
-                                f"release of the dataset that has the day/night test lists, or write there the "
-                                f"stems of test.txt taken at {part} (MFNet stems end in {mark} for those), or "
-                                f"use the test split")
+                raise DataError(f"MFNet list file {path} does not exist (the {split} split); copy it from the "
+                                f"release of the dataset that RTFNet's README links (RTFNet reads test_day.txt "
+                                f"and test_night.txt from it), or write there the stems of test.txt taken at "
+                                f"{part} (MFNet stems end in {mark} for those), or use the test split")
             raise DataError(f"MFNet list file {path} does not exist; {root} should hold {self._layout()}, as in the "
                             f"download from the MFNet dataset page {MFNET_URL}")
         names = []
@@ -306,7 +306,7 @@ class MFNetSource(DataSource):
 
     def check(self, split: str) -> MFNetImages:
         """Validates ``split`` before any training: :meth:`load`, then every image's header (4 channels) and every
-        label decoded (single channel, its image's size, ids 0-8). About a second per thousand 480x640 labels on
+        label decoded (single channel, its image's size, ids 0-8): about 1 s for MFNet's 1,569 labels of 480x640 on
         two cores (``docs/segmentation_data.md``).
 
         Returns:

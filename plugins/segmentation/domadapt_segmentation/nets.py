@@ -79,6 +79,28 @@ def _add_upsampled(skip: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return skip
 
 
+# For nearest x2 upsampling followed by a 3x3 convolution (padding 1): which of the kernel's rows (columns) land
+# on the low-resolution rows (columns) at offsets -1, 0, +1 of output pixels of phase 0 (even) and 1 (odd).
+_SUBPIXEL_TAPS = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 1.0], [0.0, 0.0, 0.0]],
+                               [[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])
+
+
+def _subpixel_conv(block: "ConvBNAct") -> "ConvBNAct":
+    """The sub-pixel form of ``block(F.interpolate(x, scale_factor=2, mode="nearest"))`` for a norm-free 3x3
+    block of dilation 1: one 3x3 convolution on the low-resolution ``x`` with four outputs per channel (one per
+    output phase, each its kernel's taps summed where they read the same upsampled pixel), to be followed by
+    ``F.pixel_shuffle(·, 2)``. The same function, without ever materialising the upsampled input."""
+    conv = block.conv
+    taps = _SUBPIXEL_TAPS.to(conv.weight.device, torch.float64)
+    w = torch.einsum("ayk,bxl,oikl->oabiyx", taps, taps, conv.weight.double())
+    out = ConvBNAct(conv.in_channels, 4 * conv.out_channels, 1, block.negative_slope, norm=False)
+    out.conv.weight = nn.Parameter(w.reshape(4 * conv.out_channels, conv.in_channels, 3, 3).to(conv.weight.dtype))
+    bias = conv.bias if conv.bias is not None else torch.zeros(conv.out_channels, device=conv.weight.device)
+    out.conv.bias = nn.Parameter(bias.detach().repeat_interleave(4).to(conv.weight.dtype))
+    out.inplace, out.fast = block.inplace, block.fast
+    return out.to(conv.weight.device)
+
+
 class ConvBNAct(nn.Module):
     """3x3 convolution (with bias), batch norm, then ReLU, leaky ReLU or nothing.
 
@@ -197,6 +219,9 @@ class _SegmentationNet(nn.Module):
         self.input_dtype: torch.dtype | None = None
         self.input_channels_last = False
 
+    def _prepare_inference(self) -> None:
+        """Network-specific rewriting for :func:`prepare_for_inference`, after the norms are folded."""
+
     def _prepare(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4:
             raise ValueError(f"{type(self).__name__} expects images (N, C, H, W); got a tensor of shape "
@@ -270,11 +295,41 @@ class MFNet(_SegmentationNet):
         self.decode3 = ConvBNAct(fused[2], fused[1], 1, slope)
         self.decode2 = ConvBNAct(fused[1], fused[0], 1, slope)
         self.decode1 = ConvBNAct(fused[0], num_classes, 1, slope)
+        self.decode1_subpixel = False  # set by prepare_for_inference: decode1 reads the half-resolution map
+        self.conv1_both: ConvBNAct | None = None  # set by prepare_for_inference: conv1_rgb and conv1_inf in one
+
+    def _prepare_inference(self) -> None:
+        """Rewrite the folded network for inference, computing the same function:
+
+        * ``conv1_rgb`` and ``conv1_inf`` become one convolution ``conv1_both`` (32 outputs) that reads the whole
+          input (for 4 channels its weights are zero where a stream does not read a channel), pooled and
+          activated once: oneDNN runs the 1- and 3-channel convolutions on channel slices of the input slowly.
+        * ``decode1`` becomes its sub-pixel form: a 3x3 convolution at half resolution with four outputs per
+          class, shuffled into place, so the full-resolution 32-channel upsampled map is never built.
+        """
+        rgb, inf = self.conv1_rgb, self.conv1_inf
+        both = ConvBNAct(self.in_channels, rgb.conv.out_channels + inf.conv.out_channels, 1, rgb.negative_slope,
+                         norm=False).to(rgb.conv.weight.device, rgb.conv.weight.dtype)
+        with torch.no_grad():
+            weight = torch.zeros_like(both.conv.weight)
+            if self.in_channels == 4:
+                weight[: rgb.conv.out_channels, :3] = rgb.conv.weight
+                weight[rgb.conv.out_channels:, 3:] = inf.conv.weight
+            else:
+                weight.copy_(torch.cat((rgb.conv.weight, inf.conv.weight)))
+            both.conv.weight.copy_(weight)
+            both.conv.bias.copy_(torch.cat((rgb.conv.bias, inf.conv.bias)))
+        both.inplace, both.fast = rgb.inplace, rgb.fast
+        self.conv1_both = both
+        del self.conv1_rgb, self.conv1_inf
+        self.decode1 = _subpixel_conv(self.decode1)
+        self.decode1_subpixel = True
 
     def _encode(self, x: torch.Tensor, stream: str) -> tuple[torch.Tensor, ...]:
+        """The shortcut maps (conv2_2, conv3_2, conv4) and conv5's output of one stream from its pooled conv1."""
         layer = lambda name: getattr(self, f"{name}_{stream}")  # noqa: E731
-        pool = _max_pool2 if layer("conv1").fast else lambda t: F.max_pool2d(t, 2)
-        s2 = layer("conv2_2")(layer("conv2_1")(layer("conv1").forward_pooled(x)))
+        pool = _max_pool2 if layer("conv2_1").fast else lambda t: F.max_pool2d(t, 2)
+        s2 = layer("conv2_2")(layer("conv2_1")(x))
         s3 = layer("conv3_2")(layer("conv3_1")(pool(s2)))
         s4 = layer("conv4")(pool(s3))
         s5 = layer("conv5")(pool(s4))
@@ -288,14 +343,22 @@ class MFNet(_SegmentationNet):
         """
         h, w = x.shape[-2:]
         x = self._prepare(x)
-        if self.in_channels == 4:
-            rgb, thermal = self._encode(x[:, :3], "rgb"), self._encode(x[:, 3:], "inf")
+        if self.conv1_both is not None:
+            both = self.conv1_both.forward_pooled(x)
+            split = self.rgb_channels[0]
+            r1, t1 = both[:, :split], both[:, split:]
+        elif self.in_channels == 4:
+            r1, t1 = self.conv1_rgb.forward_pooled(x[:, :3]), self.conv1_inf.forward_pooled(x[:, 3:])
         else:
-            rgb, thermal = self._encode(x, "rgb"), self._encode(x, "inf")
+            r1, t1 = self.conv1_rgb.forward_pooled(x), self.conv1_inf.forward_pooled(x)
+        rgb, thermal = self._encode(r1, "rgb"), self._encode(t1, "inf")
         y = torch.cat((rgb[3], thermal[3]), dim=1)
         for level, decode in ((2, self.decode4), (1, self.decode3), (0, self.decode2)):
             y = decode(_add_upsampled(torch.cat((rgb[level], thermal[level]), dim=1), y))
-        y = self.decode1(F.interpolate(y, scale_factor=2.0, mode="nearest"))
+        if self.decode1_subpixel:
+            y = F.pixel_shuffle(self.decode1(y), 2)
+        else:
+            y = self.decode1(F.interpolate(y, scale_factor=2.0, mode="nearest"))
         return y[:, :, :h, :w]
 
 
@@ -463,6 +526,9 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
                 module.bn = nn.Identity()
             module.inplace = True
             module.fast = True
+    for module in list(prepared.modules()):
+        if isinstance(module, _SegmentationNet):
+            module._prepare_inference()
     if dtype is not None:
         if not dtype.is_floating_point:
             raise ValueError(f"dtype must be a floating dtype; got {dtype}")

@@ -26,10 +26,11 @@ Renderings:
   cast shadows, haze with distance, mild sensor noise. By night: a dark sky, low ambient light, pools of street
   light, the car's own headlight beam, glowing head- and tail-lights, lit windows, a raised gain with strong sensor
   noise; unlit objects are hard to see.
-* Thermal (one channel): a temperature per material and object — people the warmest (skin), moving cars warm with
-  hot wheels, engine and exhaust, parked cars near the air's temperature, a cold sky, the road hot in the sun by
-  day and warmer than the air at night, kerbs, cones, guardrails and bumps close to their surroundings (weak
-  contrast); then a microbolometer: blur, automatic gain over the frame's range, noise and a fixed column pattern.
+* Thermal (one channel): a temperature per material and object — people among the warmest (skin at 30-35 deg C),
+  moving cars warm with hot wheels, engine and exhaust, parked cars near the air's temperature, a cold sky, the
+  road hot in the sun by day and warmer than the air at night, kerbs, cones, guardrails and bumps close to their
+  surroundings (weak contrast); then a microbolometer: blur, automatic gain over the frame's range (half linear,
+  half a coarse histogram equalisation), noise, a fixed column pattern and vignetting.
 
 The two renderings share every edge and shape but not their intensities (a black car is dark in RGB and bright
 in thermal, the bright sky is the darkest thing in thermal), so a segmenter trained on RGB does poorly on raw
@@ -45,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import cv2
 import numpy as np
@@ -61,8 +63,6 @@ __all__ = ["SyntheticDrivingSource", "SyntheticDrivingScenes", "Scene", "render_
 
 DESCRIPTION = "synthetic driving scenes (a stand-in for the MFNet dataset, not real sensor data)"
 NIGHT_SHARE = 0.48  # the share of night scenes in train / val (MFNet: 749 of 1,569)
-# Bump when the renderer's output changes.
-GENERATOR_VERSION = 1
 
 _SPLIT_CODES = {"train": 1, "val": 2, "test": 3}
 _CLS = {name: i for i, name in enumerate(CLASS_NAMES)}
@@ -107,6 +107,40 @@ class Scene:
 # ------------------------------------------------------------------------------------------------ layout
 
 
+class _Draws:
+    """Scalar draws from a numpy Generator, taken from it in blocks (a scalar Generator call costs microseconds,
+    and a scene takes a few hundred)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng, self._it = rng, iter(())
+
+    def random(self) -> float:
+        try:
+            return next(self._it)
+        except StopIteration:
+            self._it = iter(self._rng.random(256).tolist())
+            return next(self._it)
+
+    def uniform(self, lo: float = 0.0, hi: float = 1.0) -> float:
+        return lo + (hi - lo) * self.random()
+
+    def integers(self, lo: int, hi: int | None = None) -> int:
+        if hi is None:
+            lo, hi = 0, lo
+        return min(hi - 1, lo + int(self.random() * (hi - lo)))
+
+    def choice(self, a, p=None):
+        seq = range(a) if isinstance(a, int) else a
+        if p is None:
+            return seq[self.integers(len(seq))]
+        u, acc = self.random(), 0.0
+        for item, pi in zip(seq, p):
+            acc += pi
+            if u < acc:
+                return item
+        return seq[-1]
+
+
 class _Layout:
     """The geometry of one scene: camera, road, background planes and objects, drawn into a part-id map.
 
@@ -114,7 +148,8 @@ class _Layout:
     a shading factor. Both renderings look the parts up; the mask is the parts' classes.
     """
 
-    def __init__(self, rng: np.random.Generator, size: tuple[int, int], night: bool):
+    def __init__(self, generator: np.random.Generator, size: tuple[int, int], night: bool):
+        rng = _Draws(generator)
         H, W = size
         self.H, self.W, self.night = H, W, night
         self.scale = W / 128.0
@@ -171,20 +206,17 @@ class _Layout:
 
     def poly(self, pid: int, pts) -> None:
         """Fills the polygon of pixel points ``pts`` (N, 2) with part ``pid``."""
-        a = np.array(pts, np.float64)
-        y0, y1 = a[:, 1].min(), a[:, 1].max()
-        if not (-1e6 < y0 <= y1 < 1e6) or not (-1e6 < a[:, 0].min() <= a[:, 0].max() < 1e6):
+        ai = (np.array(pts, np.float64) * 8.0).round().astype(np.int32)
+        x, y, w, h = cv2.boundingRect(ai)
+        if not (-8e6 < x and -8e6 < y and x + w < 8e6 and y + h < 8e6):  # points far off (never in a scene)
             return
-        self._extent(pid, y0, y1)
-        cv2.fillPoly(self.part, [(a * 8.0).round().astype(np.int32)], pid, cv2.LINE_8, 3)
-
-    def rect(self, pid: int, x0: float, y0: float, x1: float, y1: float) -> None:
-        """Fills the axis-aligned box between pixel corners (x0, y0) and (x1, y1)."""
-        self.poly(pid, ((x0, y0), (x1, y0), (x1, y1), (x0, y1)))
+        self._extent(pid, y / 8.0, (y + h) / 8.0)
+        cv2.fillPoly(self.part, [ai], pid, cv2.LINE_8, 3)
 
     def world_poly(self, pid: int, X, Y, Z) -> None:
-        x, y = self.px(np.asarray(X, np.float64), np.asarray(Y, np.float64), np.asarray(Z, np.float64))
-        self.poly(pid, np.stack([x, y], 1))
+        """Fills the polygon of world points (sequences X, Y, Z) with part ``pid``."""
+        cx, f, yh, h = self.cx, self.f, self.yh, self.cam_h
+        self.poly(pid, [(cx + f * x / z, yh + f * (h - y) / z) for x, y, z in zip(X, Y, Z)])
 
     def ellipse(self, pid: int, x: float, y: float, ax: float, ay: float, thickness: int = -1,
                 start: float = 0, end: float = 360) -> None:
@@ -203,7 +235,7 @@ class _Layout:
 
     # ------------------------------------------------------------------------------------------ the road
 
-    def _road(self, rng: np.random.Generator) -> None:
+    def _road(self, rng: _Draws) -> None:
         four = rng.random() < 0.2
         self.wr = rng.uniform(5.6, 7.0) if four else rng.uniform(2.8, 3.8)   # half the road's width
         lane = self.wr / (4 if four else 2)
@@ -212,7 +244,7 @@ class _Layout:
         self.curv = rng.choice([0.0, rng.uniform(-0.004, 0.004)])
         self.four = four
         self.curb = [rng.random() < 0.85, rng.random() < 0.85]             # left, right
-        self.cw = rng.uniform(0.22, 0.4)                                     # kerb width
+        self.cw = rng.uniform(0.15, 0.32)                                    # kerb width
         self.sw = [rng.uniform(1.2, 4.0), rng.uniform(1.2, 4.0)]             # sidewalk widths
         self.guard = -1
         if rng.random() < 0.3:
@@ -227,7 +259,7 @@ class _Layout:
             self.sw[self.parking] = max(self.sw[self.parking], rng.uniform(4.0, 6.0))
         self.dash = (rng.uniform(4.0, 8.0), rng.uniform(0.08, 0.15))        # centre line period, half width
 
-    def _background(self, rng: np.random.Generator) -> None:
+    def _background(self, rng: _Draws) -> None:
         H, W, f, yh = self.H, self.W, self.f, self.yh
         ys = np.arange(H, dtype=np.float64) + 0.5
         xs = np.arange(W, dtype=np.float64) + 0.5
@@ -240,44 +272,76 @@ class _Layout:
             h = rng.uniform(0.01, 0.12 if self.env["urban"] else 0.05) * H
             sel = (xs >= x0) & (xs < x0 + w)
             hsky[sel] = np.maximum(hsky[sel], h)
-        sky_mask = np.broadcast_to(ys[:, None] < yh, (H, W))
-        part[sky_mask] = SKY
-        skyline = sky_mask & (ys[:, None] >= yh - hsky[None, :])
-        part[skyline] = SKYLINE
-        depth[skyline] = 300.0
-        # The ground below the horizon.
-        r0 = int(min(H, max(0, math.floor(yh + 0.25))))
-        gy = ys[r0:]
-        Z = f * self.cam_h / np.maximum(gy - yh, 1e-3)
-        Z = np.minimum(Z, 500.0)[:, None]
-        X = (xs[None, :] - self.cx) * Z / f
-        rel = X - self.xc(Z)
-        arel = np.abs(rel)
-        side = (rel > 0).astype(np.int64)  # 0 left, 1 right
-        g = np.full(arel.shape, VERGE, np.uint16)
-        curb_w = np.where(np.array(self.curb)[side], self.cw, 0.0)
-        sw = np.array(self.sw)[side]
-        g[arel < self.wr + curb_w + sw] = SIDEWALK
-        g[(arel >= self.wr) & (arel < self.wr + curb_w)] = CURB
-        on_road = arel < self.wr
-        g[on_road] = ROAD
-        near = Z < 70.0
+        rs = int(min(H, max(0, math.ceil(yh - 0.5))))  # rows whose centre is above the horizon
+        part[:rs] = SKY
+        skyline = ys[:rs, None] >= yh - hsky[None, :]
+        part[:rs][skyline] = SKYLINE
+        depth[:rs][skyline] = 300.0
+        # The ground below the horizon: bands between curves along the road, drawn as polygons, outermost first.
+        r0 = rs
+        part[r0:] = VERGE
+        Zrow = np.minimum(f * self.cam_h / np.maximum(ys[r0:] - yh, 1e-3), 500.0)
+        depth[r0:] = Zrow[:, None]
+        self._ground = (r0, Zrow[:, None].astype(np.float32))  # first ground row, depth per ground row
+        if r0 >= H:
+            return
+        ye = np.arange(r0, H + 1, dtype=np.float64)  # pixel row edges
+        ye[0] = max(ye[0], yh + 0.25)
+        Ze = np.minimum(f * self.cam_h / (ye - yh), 500.0)
+        xce = self.xc(Ze)
+        wr, cl, cr = self.wr, self.cw if self.curb[0] else 0.0, self.cw if self.curb[1] else 0.0
         period, hw = self.dash
-        centre = (np.abs(rel) < hw * 0.8) & (np.mod(Z, period) < 0.45 * period) & near
-        if self.four:
-            centre = (np.abs(rel) < hw) & near  # a solid centre line, dashed lane lines
-            lanes = (np.abs(arel - self.wr / 2) < hw * 0.7) & (np.mod(Z, period) < 0.45 * period) & near
-            centre |= lanes
-        edge = (np.abs(arel - (self.wr - 0.35)) < hw * 0.7) & near
-        g[on_road & (centre | edge)] = MARKING
+        # Road-relative laterals of every band edge: sidewalks' outer edges, kerbs' outer edges, the road's edges,
+        # the edge lines' and the centre line's edges; their image columns on every row edge at once.
+        offsets = np.array([-(wr + cl + self.sw[0]), wr + cr + self.sw[1], -(wr + cl), wr + cr, -wr, wr,
+                            -(wr - 0.35) - 0.7 * hw, -(wr - 0.35) + 0.7 * hw, wr - 0.35 - 0.7 * hw,
+                            wr - 0.35 + 0.7 * hw, -hw, hw])
+        cols = np.clip(self.cx + f * (xce[None, :] + offsets[:, None]) / Ze[None, :], -8.0 * W, 9.0 * W)
+        n = len(ye)
+
+        def band(pid, i, j, first=0):
+            if n - first < 2:
+                return
+            pts = np.empty((2 * (n - first), 2))
+            pts[:n - first, 0], pts[n - first:, 0] = cols[i, first:], cols[j, first:][::-1]
+            pts[:n - first, 1], pts[n - first:, 1] = ye[first:], ye[first:][::-1]
+            self.poly(pid, pts)
+
+        def quads(pid, d0, d1, z0, z1):
+            """Ground quads between road-relative laterals d0..d1 and depths z0..z1 (arrays: one quad each)."""
+            d0, d1, z0, z1 = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, np.float64)) for v in (d0, d1, z0, z1)))
+            X = np.stack([self.xc(z0) + d0, self.xc(z0) + d1, self.xc(z1) + d1, self.xc(z1) + d0], 1)
+            Zq = np.stack([z0, z0, z1, z1], 1)
+            x, y = self.px(X, 0.0, Zq)
+            a = np.stack([x, y], 2) * 8.0
+            if not len(a) or not np.abs(a).max() < 8e6:
+                return
+            cv2.fillPoly(self.part, list(a.round().astype(np.int32)), pid, cv2.LINE_8, 3)
+
+        # The sidewalks meet the verge at their outer edges; where one side has a kerb, the kerb lies between.
+        band(SIDEWALK, 0, 1)
+        band(CURB, 2, 3)
+        band(ROAD, 4, 5)
+        near = Ze < 70.0
+        if near.sum() >= 2:
+            first = int(np.argmax(near))
+            band(MARKING, 6, 7, first)  # edge lines
+            band(MARKING, 8, 9, first)
+            if self.four:
+                band(MARKING, 10, 11, first)  # a solid centre line, dashed lane lines
+                dashed = (-wr / 2, wr / 2)
+            else:
+                dashed = (0.0,)
+            z = np.arange(period * math.floor(Ze[-1] / period), 50.0, period)
+            for d in dashed:
+                quads(MARKING, d - 0.8 * hw, d + 0.8 * hw, np.maximum(z, Ze[-1]), z + 0.45 * period)
         if self.bump is not None:
             zb, db, stripe = self.bump
-            bump = on_road & (Z >= zb) & (Z < zb + db)
-            g[bump] = BUMP
-            g[bump & (np.mod(rel + 5 * stripe, 2 * stripe) < stripe)] = BUMP_STRIPE
-        part[r0:] = g
-        depth[r0:] = np.broadcast_to(Z, g.shape)
-        self._ground = (r0, Z, X)
+            quads(BUMP, -wr, wr, zb, zb + db)
+            d = np.arange(-wr + stripe * 0.5, wr, 2 * stripe)
+            quads(BUMP_STRIPE, d, np.minimum(d + stripe, wr), zb, zb + db)
+        for pid in (SIDEWALK, CURB, ROAD, MARKING, BUMP, BUMP_STRIPE):
+            self.ytop[pid] = self.ybot[pid] = math.nan
         # Facades and hedges beside urban roads, in blocks along the road; otherwise open verges.
         for s, sign in enumerate((-1.0, 1.0)):
             off = sign * (self.wr + (self.cw if self.curb[s] else 0.0) + self.sw[s])
@@ -377,7 +441,7 @@ class _Layout:
 
     # --------------------------------------------------------------------------------------- the objects
 
-    def _place_objects(self, rng: np.random.Generator) -> None:
+    def _place_objects(self, rng: _Draws) -> None:
         items: list[tuple[float, object, tuple]] = []   # (depth, draw function, arguments)
         wr, four = self.wr, self.four
         lane = wr / (4 if four else 2)
@@ -477,12 +541,11 @@ class _Layout:
         return len(self.objects) - 1
 
     def _shadow(self, X0, X1, z0, z1, strength) -> None:
+        """A cast shadow on the ground, the quad X0..X1 by z0..z1 (daylight only)."""
         if self.night:
             return
-        x, y = self.px(np.array([X0, X1, X1, X0]), 0.0, np.array([z0, z0, z1, z1], np.float64))
-        if np.all(np.isfinite(x)):
-            pts = np.round(np.stack([x, y], 1) * 8).astype(np.int32)
-            cv2.fillPoly(self.shadow, [pts], float(strength), cv2.LINE_8, 3)
+        pts = [self.px(X, 0.0, z) for X, z in ((X0, z0), (X1, z0), (X1, z1), (X0, z1))]
+        cv2.fillPoly(self.shadow, [(np.array(pts) * 8.0).round().astype(np.int32)], float(strength), cv2.LINE_8, 3)
 
     def _car(self, rng, r, z0, length, facing, moving) -> None:
         car = _CLS["car"]
@@ -568,7 +631,7 @@ class _Layout:
             xe, ye = self.px(xl0 + 0.45, 0.3, z0)
             self.ellipse(ex, xe, ye, max(0.07 * s, 0.5), max(0.05 * s, 0.5))
 
-    def _person(self, rng, r, z, rider_of=None) -> None:
+    def _person(self, rng, r, z) -> None:
         person = _CLS["person"]
         h = rng.uniform(1.5, 1.9) if rng.random() > 0.1 else rng.uniform(1.05, 1.4)
         X = self.xc(z) + r
@@ -752,15 +815,23 @@ class _Layout:
 # ------------------------------------------------------------------------------------------- appearance
 
 
+# Standard normal quantiles of the 256 byte values: a byte drawn uniformly maps to a (256-level) Gaussian draw,
+# several times cheaper than drawing Gaussians.
+_GAUSS = np.array([NormalDist().inv_cdf((k + 0.5) / 256) for k in range(256)], np.float32).reshape(1, 256)
+
+
 def _noise(rng: np.random.Generator, shape) -> np.ndarray:
-    """Zero-mean noise of unit standard deviation (uniform: cheaper to draw than Gaussian), float32."""
-    return (rng.random(shape, dtype=np.float32) - np.float32(0.5)) * np.float32(3.4641)
+    """Gaussian noise of unit standard deviation (256 levels), float32, of ``shape`` (2-D, or 3-D with up to 4
+    channels)."""
+    n = int(np.prod(shape))
+    u8 = np.frombuffer(rng.bytes(n), np.uint8).reshape(shape if len(shape) == 2 or shape[-1] > 1 else shape[:2])
+    return cv2.LUT(u8, _GAUSS).reshape(shape)
 
 
 def _smooth_noise(rng: np.random.Generator, H: int, W: int, cell: int) -> np.ndarray:
     """Zero-mean noise of structure ``cell`` pixels (a small random field resized up), float32."""
     small = _noise(rng, (max(2, H // cell + 2), max(2, W // cell + 2)))
-    return cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC)
+    return cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
 
 
 def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
@@ -777,105 +848,87 @@ def _to_8bit(img: np.ndarray, gamma: float = 1.0) -> np.ndarray:
     return cv2.LUT(u8, lut.reshape(1, 256))
 
 
+# RGB of object parts by kind: (albedo, or None for the object's own colour; jitter; texture strength).
+_RGB_KINDS = {
+    "car_body": (None, 0.0, 0.04), "car_window": ((0.12, 0.14, 0.17), 0.2, 0.1),
+    "car_wheel": ((0.05, 0.05, 0.05), 0.1, 0.05), "bike_tyre": ((0.05, 0.05, 0.05), 0.1, 0.05),
+    "car_light_rear": ((0.65, 0.08, 0.06), 0.05, 0.05), "car_light_front": ((0.85, 0.85, 0.8), 0.05, 0.05),
+    "plate": ((0.85, 0.85, 0.8), 0.05, 0.05), "grille": ((0.08, 0.08, 0.09), 0.1, 0.08),
+    "exhaust": ((0.08, 0.08, 0.09), 0.1, 0.08), "clothes_top": (None, 0.0, 0.1), "clothes_bottom": (None, 0.0, 0.1),
+    "skin": (None, 0.0, 0.04), "hair": (None, 0.0, 0.08), "bike_frame": (None, 0.0, 0.08),
+    "bike_body": (None, 0.0, 0.05), "cone": ((0.95, 0.32, 0.06), 0.08, 0.05),
+    "cone_stripe": ((0.92, 0.92, 0.9), 0.03, 0.05), "cone_base": ((0.12, 0.12, 0.12), 0.1, 0.08),
+    "car_stop": (None, 0.0, 0.15), "trunk": ((0.28, 0.2, 0.14), 0.2, 0.2), "foliage": ((0.16, 0.3, 0.1), 0.3, 0.5),
+    "pole": ((0.5, 0.5, 0.52), 0.2, 0.08), "lamp": ((0.75, 0.75, 0.7), 0.05, 0.05), "sign": (None, 0.0, 0.08)}
+# Lights by night: (colour, strength low, high); car lights only when the car's lights are on.
+_EMIT_KINDS = {"car_light_rear": ((1.0, 0.12, 0.08), 0.7, 1.2), "car_light_front": ((1.0, 0.95, 0.8), 1.5, 2.5),
+               "lamp": ((1.0, 0.85, 0.55), 1.5, 2.5)}
+_SKIN = (0.8, 0.6, 0.48)
+_HAIR = ((0.06, 0.05, 0.04), (0.25, 0.18, 0.1), (0.5, 0.5, 0.5))
+_SIGNS = ((0.1, 0.25, 0.7), (0.8, 0.1, 0.1), (0.9, 0.9, 0.9))
+
+
 def _rgb_tables(L: _Layout, rng: np.random.Generator):
     """Per part: albedo (P, 3), emission (P, 3) and texture strength (P,)."""
     night = L.night
     P = len(L.kinds)
-    alb = np.zeros((P, 3), np.float32)
-    emit = np.zeros((P, 3), np.float32)
+    base = np.zeros((P, 3), np.float64)
+    amp = np.zeros(P)
     tex = np.zeros(P, np.float32)
-
-    def jit(c, a=0.12):
-        return np.clip(np.asarray(c, np.float32) * rng.uniform(1 - a, 1 + a, 3), 0.0, 1.0)
-
-    road = jit((0.33, 0.33, 0.35), 0.08) * rng.uniform(0.7, 1.25)
-    walk = jit(rng.choice([(0.58, 0.56, 0.53), (0.62, 0.45, 0.4), (0.5, 0.5, 0.5)]), 0.1)
-    verge = jit(rng.choice([(0.28, 0.36, 0.18), (0.4, 0.36, 0.25), (0.22, 0.3, 0.15)]), 0.15)
-    wall = jit(rng.choice([(0.7, 0.66, 0.58), (0.55, 0.55, 0.56), (0.6, 0.38, 0.3), (0.82, 0.8, 0.76),
-                           (0.4, 0.42, 0.45)]), 0.15)
-    bump = jit((0.8, 0.68, 0.15) if rng.random() < 0.6 else (0.2, 0.2, 0.2), 0.1)
-    bg = {SKY: ((0.6, 0.7, 0.85), 0.0), SKYLINE: (jit((0.5, 0.54, 0.6), 0.15), 0.1), VERGE: (verge, 0.35),
-          SIDEWALK: (walk, 0.15), ROAD: (road, 0.12), MARKING: (jit((0.85, 0.85, 0.82), 0.08), 0.06),
-          CURB: (jit((0.72, 0.72, 0.7), 0.1), 0.12), BUMP: (bump, 0.08),
-          BUMP_STRIPE: (jit((0.9, 0.9, 0.88) if bump[2] < 0.4 else (0.1, 0.1, 0.1), 0.05), 0.05),
-          WALL: (wall, 0.15), WINDOW: (jit((0.16, 0.2, 0.26), 0.2), 0.1), WINDOW_LIT: ((0.2, 0.18, 0.12), 0.05),
-          HEDGE: (jit((0.14, 0.28, 0.1), 0.2), 0.45), GUARDRAIL: (jit((0.72, 0.74, 0.76), 0.08), 0.06),
-          POST: (jit((0.55, 0.56, 0.58), 0.1), 0.05)}
-    for pid, (c, t) in bg.items():
-        alb[pid], tex[pid] = c, t
+    emit = np.zeros((P, 3), np.float32)
+    u = rng.random(16)
+    walk = ((0.58, 0.56, 0.53), (0.62, 0.45, 0.4), (0.5, 0.5, 0.5))[int(u[0] * 3)]
+    verge = ((0.28, 0.36, 0.18), (0.4, 0.36, 0.25), (0.22, 0.3, 0.15))[int(u[1] * 3)]
+    wall = ((0.7, 0.66, 0.58), (0.55, 0.55, 0.56), (0.6, 0.38, 0.3), (0.82, 0.8, 0.76),
+            (0.4, 0.42, 0.45))[int(u[2] * 5)]
+    yellow_bump = u[3] < 0.6
+    road = 0.33 * (0.7 + 0.55 * u[4])
+    bg = {SKY: ((0.6, 0.7, 0.85), 0.0, 0.0), SKYLINE: ((0.5, 0.54, 0.6), 0.15, 0.1), VERGE: (verge, 0.15, 0.35),
+          SIDEWALK: (walk, 0.1, 0.15), ROAD: ((road, road, road * 1.06), 0.08, 0.12),
+          MARKING: ((0.85, 0.85, 0.82), 0.08, 0.06), CURB: ((0.72, 0.72, 0.7), 0.1, 0.12),
+          BUMP: ((0.8, 0.68, 0.15) if yellow_bump else (0.2, 0.2, 0.2), 0.1, 0.08),
+          BUMP_STRIPE: ((0.1, 0.1, 0.1) if yellow_bump else (0.9, 0.9, 0.88), 0.05, 0.05),
+          WALL: (wall, 0.15, 0.15), WINDOW: ((0.16, 0.2, 0.26), 0.2, 0.1), WINDOW_LIT: ((0.2, 0.18, 0.12), 0.0, 0.05),
+          HEDGE: ((0.14, 0.28, 0.1), 0.2, 0.45), GUARDRAIL: ((0.72, 0.74, 0.76), 0.08, 0.06),
+          POST: ((0.55, 0.56, 0.58), 0.1, 0.05)}
+    for pid, (c, a, t) in bg.items():
+        base[pid], amp[pid], tex[pid] = c, a, t
     if night:
-        emit[WINDOW_LIT] = np.array((1.0, 0.8, 0.5), np.float32) * rng.uniform(0.35, 0.7)
+        emit[WINDOW_LIT] = np.array((1.0, 0.8, 0.5)) * (0.35 + 0.35 * u[5])
+    uo = rng.random((max(1, len(L.objects)), 4))
     colours = {}
     for i, ob in enumerate(L.objects):
         k = ob["kind"]
         if k == "car":
-            colours[i] = jit(_PAINTS[ob["paint"]][0], 0.08)
+            colours[i] = _PAINTS[ob["paint"]][0]
         elif k == "person":
-            colours[i] = (jit(_CLOTHES[ob["top"]], 0.2), jit(_CLOTHES[ob["bottom"]], 0.2),
-                          np.array((0.8, 0.6, 0.48), np.float32) * rng.uniform(0.45, 1.05),
-                          jit(rng.choice([(0.06, 0.05, 0.04), (0.25, 0.18, 0.1), (0.5, 0.5, 0.5)]), 0.2))
+            skin = tuple(c * (0.45 + 0.6 * uo[i, 0]) for c in _SKIN)
+            colours[i] = (_CLOTHES[ob["top"]], _CLOTHES[ob["bottom"]], skin, _HAIR[int(uo[i, 1] * 3)])
         elif k == "bike":
-            colours[i] = jit(_CLOTHES[ob["colour"]], 0.2)
+            colours[i] = _CLOTHES[ob["colour"]]
         elif k == "car_stop":
-            colours[i] = jit((0.85, 0.72, 0.15) if ob["painted"] else (0.6, 0.6, 0.58), 0.1)
+            colours[i] = (0.85, 0.72, 0.15) if ob["painted"] else (0.6, 0.6, 0.58)
         elif k == "sign":
-            colours[i] = jit(rng.choice([(0.1, 0.25, 0.7), (0.8, 0.1, 0.1), (0.9, 0.9, 0.9)]), 0.1)
+            colours[i] = _SIGNS[int(uo[i, 2] * 3)]
+    which = {"clothes_top": 0, "clothes_bottom": 1, "skin": 2, "hair": 3}
+    up = rng.random((P, 2))
     for pid in range(_FIRST_OBJECT, P):
         kind, o = L.kinds[pid], L.objs[pid]
-        ob = L.objects[o]
-        c, t = (0.5, 0.5, 0.5), 0.08
-        if kind == "car_body":
-            c, t = colours[o], 0.04
-        elif kind == "car_window":
-            c, t = jit((0.12, 0.14, 0.17), 0.2) + (0.0 if night else rng.uniform(0.0, 0.2)), 0.1
-        elif kind in ("car_wheel", "bike_tyre"):
-            c, t = (0.05, 0.05, 0.05), 0.05
-        elif kind == "car_light_rear":
-            c, t = (0.65, 0.08, 0.06), 0.05
-            if ob["lights"]:
-                emit[pid] = np.array((1.0, 0.12, 0.08)) * rng.uniform(0.7, 1.2)
-        elif kind == "car_light_front":
-            c, t = (0.85, 0.85, 0.8), 0.05
-            if ob["lights"]:
-                emit[pid] = np.array((1.0, 0.95, 0.8)) * rng.uniform(1.5, 2.5)
-        elif kind == "plate":
-            c = (0.85, 0.85, 0.8) if rng.random() < 0.7 else (0.85, 0.78, 0.2)
-        elif kind in ("grille", "exhaust"):
-            c = (0.08, 0.08, 0.09)
-        elif kind == "clothes_top":
-            c, t = colours[o][0], 0.1
-        elif kind == "clothes_bottom":
-            c, t = colours[o][1], 0.1
-        elif kind == "skin":
-            c, t = colours[o][2], 0.04
-        elif kind == "hair":
-            c = colours[o][3]
-        elif kind == "bike_frame":
-            c = colours[o]
-        elif kind == "bike_body":
-            c, t = colours[o], 0.05
-        elif kind == "cone":
-            c, t = jit((0.95, 0.32, 0.06), 0.08), 0.05
-        elif kind == "cone_stripe":
-            c = (0.92, 0.92, 0.9)
-        elif kind == "cone_base":
-            c = (0.12, 0.12, 0.12)
-        elif kind == "car_stop":
-            c, t = colours[o], 0.15
-        elif kind == "trunk":
-            c, t = jit((0.28, 0.2, 0.14), 0.2), 0.2
-        elif kind == "foliage":
-            c, t = jit((0.16, 0.3, 0.1), 0.3), 0.5
-        elif kind == "pole":
-            c = jit((0.5, 0.5, 0.52), 0.2)
-        elif kind == "lamp":
-            c = (0.75, 0.75, 0.7)
-            if night:
-                emit[pid] = np.array((1.0, 0.85, 0.55)) * rng.uniform(1.5, 2.5)
-        elif kind == "sign":
-            c = colours[o]
-        alb[pid] = np.asarray(c, np.float32) * L.shade[pid]
-        tex[pid] = t
+        c, a, t = _RGB_KINDS[kind]
+        if c is None:
+            c, a = colours[o], 0.1 if kind != "skin" else 0.03
+            if kind in which:
+                c = c[which[kind]]
+        base[pid], amp[pid], tex[pid] = c, a, t
+        if kind == "car_window" and not night:
+            base[pid] += 0.2 * up[pid, 0]  # the sky's reflection
+        elif kind == "plate" and up[pid, 0] < 0.3:
+            base[pid] = (0.85, 0.78, 0.2)
+        if kind in _EMIT_KINDS and (L.objects[o].get("lights") if kind != "lamp" else night):
+            colour, lo, hi = _EMIT_KINDS[kind]
+            emit[pid] = np.array(colour) * (lo + (hi - lo) * up[pid, 1])
+    jitter = 1.0 + amp[:, None] * (2.0 * rng.random((P, 3)) - 1.0)
+    alb = (np.clip(base * jitter, 0.0, 1.0) * np.array(L.shade)[:, None]).astype(np.float32)
     return alb, emit, tex
 
 
@@ -900,8 +953,7 @@ def render_rgb(L: _Layout, rng: np.random.Generator) -> np.ndarray:
             np.array((0.3, 0.5, 0.85)) * rng.uniform(0.85, 1.15, 3), 0, 1)
         clouds = np.clip(_smooth_noise(rng, rs, W, 10) * np.float32(rng.uniform(0.1, 0.3)), 0.0, None)
         sky_rgb = horizon + (zenith.astype(np.float32) - horizon) * t + clouds[..., None]
-        top = img[:rs]
-        top[sky] = sky_rgb[sky]
+        np.copyto(img[:rs], sky_rgb, where=sky[..., None])
         haze = np.float32(1.0) - np.exp(depth * np.float32(-1.0 / rng.uniform(150.0, 400.0)))
         haze[:rs][sky] = 0.0
         img += (horizon - img) * haze[..., None]
@@ -917,19 +969,18 @@ def render_rgb(L: _Layout, rng: np.random.Generator) -> np.ndarray:
         beam = np.exp(-np.square(X / (np.float32(0.35) * Zc + np.float32(0.8)))) / (
             np.float32(1.0) + np.square(Zc * np.float32(1 / 14.0)))
         beam[Zc < 2.0] = 0.0
-        light = np.float32(rng.uniform(0.03, 0.08)) + np.float32(rng.uniform(0.5, 0.9)) * beam
+        light = np.float32(rng.uniform(0.02, 0.06)) + np.float32(rng.uniform(0.4, 0.8)) * beam
         for lx, lz in L.lamps:
             d2 = np.square(X - np.float32(lx)) + np.square(Zc - np.float32(lz))
-            light += np.float32(rng.uniform(0.4, 0.9)) * np.exp(d2 * np.float32(-0.5 / rng.uniform(3.0, 5.5) ** 2))
+            light += np.float32(rng.uniform(0.3, 0.7)) * np.exp(d2 * np.float32(-0.5 / rng.uniform(3.0, 5.5) ** 2))
         img = alb.take(part, axis=0) * (lum * light)[..., None]
         glow = (np.array((0.12, 0.09, 0.06)) * rng.uniform(0.3, 1.0)).astype(np.float32)  # city glow
         sky_rgb = np.array((0.015, 0.02, 0.035), np.float32) * (1 - t) + glow * np.exp(-6 * t)
-        top = img[:rs]
-        top[sky] = np.broadcast_to(sky_rgb, (rs, W, 3))[sky]
+        np.copyto(img[:rs], sky_rgb, where=sky[..., None])
         e = emit.take(part, axis=0)
         img += e + np.float32(0.5) * _blur(e, 1.2 * L.scale) + np.float32(0.8) * _blur(e, 4.0 * L.scale)
         img = _blur(img, 0.6 * L.scale)
-        img *= np.float32(rng.uniform(1.3, 2.2))
+        img *= np.float32(rng.uniform(1.0, 1.6))
         img += _noise(rng, (H, W, 1)) * np.float32(rng.uniform(0.03, 0.06)) + _noise(rng, (H, W, 3)) * np.float32(0.015)
         gamma = rng.uniform(0.75, 0.9)
     return _to_8bit(img, gamma)
@@ -938,20 +989,21 @@ def render_rgb(L: _Layout, rng: np.random.Generator) -> np.ndarray:
 def _temperatures(L: _Layout, rng: np.random.Generator):
     """Per part: temperature in deg C (P,) and texture strength (P,), and the sky's temperatures."""
     air, sun, night = L.env["air"], L.env["sun"], L.night
+    rng = _Draws(rng)
     P = len(L.kinds)
     temp = np.full(P, air, np.float32)
     tex = np.zeros(P, np.float32)
-    road = air + (sun * rng.uniform(6.0, 14.0) if not night else rng.uniform(3.0, 8.0))
+    road = air + (sun * rng.uniform(6.0, 14.0) if not night else rng.uniform(2.0, 7.0))
     walk = air + (sun * rng.uniform(4.0, 9.0) if not night else rng.uniform(1.0, 4.0))
     bg = {SKYLINE: (air - rng.uniform(2.0, 6.0), 0.8), VERGE: (air + (sun * 3 if not night else -3) +
-                                                                rng.uniform(-1.5, 1.5), 1.2),
-          SIDEWALK: (walk, 0.6), ROAD: (road, 0.7), MARKING: (road - (sun * 5 if not night else 1.5), 0.3),
+                                                                rng.uniform(-1.5, 1.5), 0.8),
+          SIDEWALK: (walk, 0.35), ROAD: (road, 0.35), MARKING: (road - (sun * 5 if not night else 1.5), 0.3),
           CURB: (air + (sun * rng.uniform(4, 9) if not night else rng.uniform(0.5, 3.0)), 0.4),
           BUMP: (road - (sun * rng.uniform(1, 4) if not night else rng.uniform(0.5, 2.0)), 0.3),
           BUMP_STRIPE: (road - (sun * rng.uniform(2, 5) if not night else rng.uniform(1.0, 2.5)), 0.3),
-          WALL: (air + (sun * rng.uniform(0, 8) if not night else rng.uniform(0.5, 4.0)), 0.8),
+          WALL: (air + (sun * rng.uniform(0, 8) if not night else rng.uniform(0.5, 4.0)), 0.5),
           WINDOW: (air - rng.uniform(3.0, 8.0), 0.5), WINDOW_LIT: (air + rng.uniform(1.0, 4.0), 0.3),
-          HEDGE: (air - (rng.uniform(0, 2) if not night else rng.uniform(2, 4)), 1.2),
+          HEDGE: (air - (rng.uniform(0, 2) if not night else rng.uniform(2, 4)), 0.8),
           GUARDRAIL: (air - rng.uniform(1.5, 4.0) + sun * 3, 0.2), POST: (air - rng.uniform(0.5, 3.0) + sun * 2, 0.2)}
     for pid, (c, t) in bg.items():
         temp[pid], tex[pid] = c, t
@@ -964,7 +1016,7 @@ def _temperatures(L: _Layout, rng: np.random.Generator):
             dark = _PAINTS[ob["paint"]][1]
             body = air + sun * (3.0 + 9.0 * dark) * rng.uniform(0.7, 1.2) - (rng.uniform(0.0, 2.0) if night else 0)
             if ob["moving"]:
-                body += rng.uniform(3.0, 8.0)
+                body += rng.uniform(5.0, 12.0)  # the engine's and the exhaust's heat through the body
             obj_t[i] = body
         elif k == "person":
             skin = min(35.5, 30.0 + 0.15 * air + rng.uniform(-0.8, 0.8))
@@ -1026,7 +1078,7 @@ def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
     H, W = L.H, L.W
     temp, tex, (t_zenith, t_horizon) = _temperatures(L, rng)
     part = L.part
-    texture = np.float32(0.7) * _smooth_noise(rng, H, W, 5) + np.float32(0.3) * _noise(rng, (H, W))
+    texture = np.float32(0.7) * _smooth_noise(rng, H, W, 7) + np.float32(0.3) * _noise(rng, (H, W))
     T = temp.take(part) + tex.take(part) * texture
     # The sky: cold overhead, warmer towards the horizon (a longer path through the air).
     rs = int(min(H, math.ceil(L.yh)))
@@ -1035,7 +1087,7 @@ def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
     sky = part[:rs] == SKY
     T[:rs][sky] = np.broadcast_to(np.float32(t_horizon) + np.float32(t_zenith - t_horizon) * t, (rs, W))[sky]
     # The ground: emissivity falls at grazing angles, so the far ground looks cooler; cast shadows cool it by day.
-    r0, Zg, _ = L._ground
+    r0, Zg = L._ground
     is_ground = np.zeros(len(temp), np.float32)
     is_ground[list(_GROUND_PARTS)] = 1.0
     ground = is_ground.take(part[r0:])
@@ -1046,12 +1098,20 @@ def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
     T = _blur(T, rng.uniform(0.8, 1.1) * L.scale)
     # Automatic gain as a camera's display does it: half a linear map of the frame's range, half a coarse
     # histogram equalisation (through the frame's quartiles), so large areas spread over the grey levels.
-    q = np.percentile(T[::2, ::2], (1.0, 25.0, 50.0, 75.0, 99.7))
+    sample = T[::2, ::2].ravel()  # percentiles of every fourth pixel (nearest rank)
+    ranks = (np.array([0.01, 0.25, 0.5, 0.75, 0.997]) * (sample.size - 1)).round().astype(np.intp)
+    q = np.partition(sample, ranks)[ranks].astype(np.float64)
     lo, hi = q[0] - rng.uniform(0.0, 2.0), q[4] + rng.uniform(1.0, 4.0)
     hi = max(hi, lo + 8.0)
-    knots = np.maximum.accumulate(np.array([lo, q[1], q[2], q[3], hi]) + np.arange(5) * 1e-3)
-    eq = np.interp(T, knots, (0.05, 0.275, 0.5, 0.725, 0.95)).astype(np.float32)
-    img = np.float32(0.5) * eq + (T - np.float32(lo)) * np.float32(0.45 / (hi - lo)) + np.float32(0.025)
+    knots = [lo]
+    for k in (q[1], q[2], q[3], hi):  # knots at least an eighth of the range apart: no stretching of flat areas
+        knots.append(max(k, knots[-1] + (hi - lo) / 8))
+    # The display curve as a table over the range (1,024 steps, finer than the 8-bit output).
+    span = knots[-1] - lo
+    grid = np.linspace(lo, knots[-1], 1024)
+    curve = 0.55 * np.interp(grid, knots, (0.05, 0.275, 0.5, 0.725, 0.95)) + 0.4 * (grid - lo) / span + 0.0225
+    idx = np.clip((T - np.float32(lo)) * np.float32(1023 / span) + np.float32(0.5), 0, 1023).astype(np.intp)
+    img = curve.astype(np.float32).take(idx)
     img += _noise(rng, (H, W)) * np.float32(rng.uniform(0.01, 0.02))
     img += _noise(rng, (1, W)) * np.float32(0.008)  # the fixed column pattern
     xs = (np.arange(W, dtype=np.float32) + np.float32(0.5)) / np.float32(W) - np.float32(0.5)
@@ -1100,16 +1160,17 @@ class SyntheticDrivingScenes(Dataset):
         description: what this split is.
     """
 
-    def __init__(self, seed: int, split: str, count: int, size: tuple[int, int], modality: str,
-                 description: str = "", test_count: int | None = None):
+    def __init__(self, seed: int, split: str, count: int, size: tuple[int, int], modality: str = "rgb",
+                 description: str = ""):
+        """``count`` is the number of scenes of the split the scenes come from (``test`` for ``test_day`` and
+        ``test_night``: its even, respectively odd, indexes)."""
         self.seed, self.split, self.size, self.modality = int(seed), split, tuple(size), check_modality(modality)
         if split in ("test_day", "test_night"):
             self.base_split = "test"
-            first = 0 if split == "test_day" else 1
-            self.indexes = list(range(first, int(test_count or 0), 2))
+            self.indexes = list(range(0 if split == "test_day" else 1, int(count), 2))
         else:
             self.base_split = split
-            self.indexes = list(range(count))
+            self.indexes = list(range(int(count)))
         self.description = description
 
     def __len__(self) -> int:
@@ -1204,12 +1265,11 @@ class SyntheticDrivingSource(DataSource):
         c = self.config
         c.check()
         base = "test" if split.startswith("test") else split
-        count = getattr(c, base)
         h, w = c.size
-        n = len(range(1 if split == "test_night" else 0, count, 2)) if split in ("test_day", "test_night") \
-            else count
-        return SyntheticDrivingScenes(c.seed, split, count, (h, w), c.modality, test_count=c.test, description=(
-            f"{DESCRIPTION}: {split}, {n} scenes of {h}x{w} px (height x width), {c.modality}, seed {c.seed}"))
+        ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality)
+        ds.description = (f"{DESCRIPTION}: {split}, {len(ds)} scenes of {h}x{w} px (height x width), {c.modality}, "
+                          f"seed {c.seed}")
+        return ds
 
     def check(self, split: str) -> SyntheticDrivingScenes:
         """Validates the options and ``split`` (renders its first scene); nothing to read from disk.

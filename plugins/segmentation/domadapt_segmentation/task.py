@@ -129,8 +129,13 @@ class SegmentationTask(Task):
             encode_size: the size images are prepared, encoded and scored at: ``native`` (as read: 480 x 640 for
                 MFNet), ``null`` the recipe's ``image_size``, an int or ``[height, width]``.
             encode_batch: images per batch when encoding and predicting.
-            convention: how the unlabeled class enters the figures, ``mfnet`` (the MFNet code's; default) or
-                ``rtfnet`` (the RTFNet code's): see :mod:`domadapt_segmentation.metrics`.
+            convention: how the unlabeled class enters the IoU, mIoU and pixel accuracy, ``mfnet`` (the MFNet
+                code's; default, the MDI paper follows its procedure) or ``rtfnet`` (the RTFNet code's): see
+                :mod:`domadapt_segmentation.metrics`.
+            accuracy: what the per-class accuracy columns and their average are: ``recall`` (default: the share
+                of a class's pixels labelled as that class, the papers' "class-wise pixel accuracy") or
+                ``convention`` (the convention's own figure: under ``mfnet`` the MFNet code's column-normalised
+                ratio, which is a precision; under ``rtfnet`` the recall).
             repeats: heads trained per protocol (seeds ``seed``, ``seed + 1``, ...); the table reports the mean and
                 the sample standard deviation of class average and mIoU.
             mixed_precision: train and run the heads under the run's mixed precision (bf16 / fp16 autocast,
@@ -154,6 +159,7 @@ class SegmentationTask(Task):
         encode_size: int | list[int] | str | None = NATIVE
         encode_batch: int = bounded(8, min=1)
         convention: Literal["mfnet", "rtfnet"] = "mfnet"
+        accuracy: Literal["recall", "convention"] = "recall"
         repeats: int = bounded(1, min=1)
         mixed_precision: bool = True
         overlays: int = bounded(4, min=0)
@@ -388,17 +394,24 @@ class SegmentationTask(Task):
 
     # ---- the table ----------------------------------------------------------------------------------------------
 
-    @staticmethod
-    def _row(scores: dict, classes: tuple[str, ...]) -> dict[str, float]:
+    def _accuracies(self, scores: dict) -> list[float | None]:
+        return scores["recall"] if self.config.accuracy == "recall" else scores["accuracy"]
+
+    def _class_average(self, scores: dict) -> float | None:
+        """The mean of the per-class accuracies the table shows, over the classes where one is defined."""
+        values = [v for v in self._accuracies(scores) if v is not None]
+        return sum(values) / len(values) if values else None
+
+    def _row(self, scores: dict, classes: tuple[str, ...]) -> dict[str, float]:
         row = {}
+        accuracies = self._accuracies(scores)
         for k, name in enumerate(classes):
-            if name in TABLE_TITLES:
-                v = scores["accuracy"][k]
-                if v is not None:  # undefined (no pixel of the class in the split): left out, shown as "-"
-                    row[TABLE_TITLES[name]] = 100.0 * v
-        for key, name in (("avg", "class_average_accuracy"), ("mIoU", "miou")):
-            if scores[name] is not None:
-                row[key] = 100.0 * scores[name]
+            if name in TABLE_TITLES and accuracies[k] is not None:
+                # undefined (no pixel of the class in the split): left out, shown as "-"
+                row[TABLE_TITLES[name]] = 100.0 * accuracies[k]
+        for key, value in (("avg", self._class_average(scores)), ("mIoU", scores["miou"])):
+            if value is not None:
+                row[key] = 100.0 * value
         return row
 
     def _row_key(self, net: str, protocol: str, split: str) -> str:
@@ -444,7 +457,8 @@ class SegmentationTask(Task):
         keep = {s: self._overlay_indices(len(d)) for s, d in tests.items()}
         rows: dict[str, dict[str, float]] = {}
         titles: dict[str, str] = {}
-        details: dict[str, Any] = {"convention": cfg.convention, "nets": cfg.nets, "classes": list(classes),
+        details: dict[str, Any] = {"convention": cfg.convention, "accuracy": cfg.accuracy, "nets": cfg.nets,
+                                   "classes": list(classes),
                                    "encode_size": cfg.encode_size, "results": {}}
         csv_rows: list[dict] = []
         predictions: dict[str, dict[str, dict[int, torch.Tensor]]] = {s: {} for s in tests}
@@ -469,8 +483,11 @@ class SegmentationTask(Task):
                             cm, per_image, kept = self._score(env, protocol, head, dataset, where, k,
                                                               keep[split] if first else set())
                             totals[split] += cm
-                            sc = M.json_scores(M.segmentation_scores(cm, cfg.convention))  # percent
-                            per_head["splits"][split] = {"mIoU": sc["miou"], "avg": sc["class_average_accuracy"]}
+                            sc = M.segmentation_scores(cm, cfg.convention)
+                            avg = self._class_average(sc)
+                            per_head["splits"][split] = {
+                                "mIoU": None if sc["miou"] is None else 100.0 * sc["miou"],
+                                "avg": None if avg is None else 100.0 * avg}
                             if first:
                                 predictions[split][protocol] = kept
                             for item in per_image:
@@ -486,9 +503,11 @@ class SegmentationTask(Task):
                     row = self._row(scores, classes)
                     if cfg.repeats > 1:
                         for name in ("mIoU", "avg"):
-                            values = torch.tensor([h["splits"][split][name] for h in heads], dtype=torch.float64)
-                            row[name] = float(values.mean())
-                            row[f"{name}_std"] = float(values.std())
+                            values = torch.tensor([h["splits"][split][name] for h in heads
+                                                   if h["splits"][split][name] is not None], dtype=torch.float64)
+                            if values.numel() > 1:
+                                row[name] = float(values.mean())
+                                row[f"{name}_std"] = float(values.std())
                     key = self._row_key(net, protocol, split)
                     rows[key] = row
                     titles[key] = self._row_title(env, net, protocol, split)

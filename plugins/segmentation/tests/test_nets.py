@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
+from domadapt_segmentation import nets
 from domadapt_segmentation.nets import SEGMENTATION_NETS, ConvBNAct, MFNet, SegNet, SegNetVGG16, prepare_for_inference
 
 
@@ -214,6 +215,68 @@ def test_prepare_for_inference_folds_the_vgg16_classifier_safely():
     with torch.no_grad():
         ref = net(x)
         assert torch.allclose(fast(x), ref, rtol=1e-4, atol=1e-4 * ref.abs().max().item())
+
+
+@pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
+def test_prepared_bf16_channels_last_is_close_to_fp32(cls, channels):
+    torch.manual_seed(0)
+    net = _randomise_batch_norms(cls(channels, 9)).eval()
+    fast = prepare_for_inference(net, dtype=torch.bfloat16, channels_last=True)
+    x = torch.randn(1, channels, 64, 96)
+    with torch.no_grad():
+        ref = net(x)
+        got = fast(x)  # fp32 NCHW in: the copy converts
+    assert got.dtype == torch.bfloat16 and got.shape == ref.shape
+    err = (got.float() - ref).abs()
+    # bf16 rounding, as under bf16 autocast: ~0.5% mean; a max-pool index flipped by rounding moves a few pixels more
+    assert err.mean() <= 0.02 * ref.abs().mean() and err.max() <= 0.15 * ref.abs().max()
+    assert all(p.dtype == torch.float32 for p in net.parameters())  # the original is untouched
+
+
+def test_prepared_mfnet_reads_decode1_sub_pixel_exactly():
+    # In float64 the sub-pixel decode1 (a 3x3 conv at half resolution, then pixel_shuffle) equals
+    # upsample-then-conv to rounding: the kernel taps are only regrouped.
+    torch.manual_seed(0)
+    net = _randomise_batch_norms(MFNet(4, 9)).double().eval()
+    fast = prepare_for_inference(net)
+    assert fast.decode1_subpixel and fast.decode1.conv.out_channels == 36 and fast.decode1.conv.in_channels == 32
+    x = torch.randn(2, 4, 48, 80, dtype=torch.float64)
+    with torch.no_grad():
+        assert torch.allclose(fast(x), net(x), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
+def test_prepared_copy_without_the_onednn_kernels(cls, channels, monkeypatch):
+    # The path of GPUs and of torch builds without oneDNN: plain convolutions and activations, same results.
+    monkeypatch.setattr(nets, "_FUSED_CONV", None)
+    net = _randomise_batch_norms(cls(channels, 5)).eval()
+    fast = prepare_for_inference(net, channels_last=True)
+    x = torch.randn(1, channels, 32, 64)
+    with torch.no_grad():
+        ref = net(x)
+        assert torch.allclose(fast(x), ref, rtol=1e-4, atol=1e-4 * ref.abs().max().item())
+
+
+def test_prepared_copy_still_differentiates_its_input():
+    # With a gradient asked for, the fused CPU kernels (which have no backward) are bypassed.
+    fast = prepare_for_inference(MFNet(1, 3))
+    x = torch.randn(1, 1, 32, 32, requires_grad=True)
+    fast(x).sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
+
+
+def test_prepare_for_inference_works_on_any_module_and_refuses_statless_norms():
+    block = torch.nn.Sequential(ConvBNAct(3, 8), ConvBNAct(8, 4, negative_slope=0.1))
+    _randomise_batch_norms(block).eval()
+    x = torch.randn(1, 3, 10, 12)
+    with torch.no_grad():
+        assert torch.allclose(prepare_for_inference(block)(x), block(x), rtol=1e-4, atol=1e-5)
+    bad = ConvBNAct(3, 8)
+    bad.bn = torch.nn.BatchNorm2d(8, track_running_stats=False)
+    with pytest.raises(ValueError, match="running statistics"):
+        prepare_for_inference(bad)
+    with pytest.raises(ValueError, match="floating dtype"):
+        prepare_for_inference(block, dtype=torch.int8)
 
 
 # ---- the official code, when a checkout is at hand -----------------------------------------------------------------

@@ -73,6 +73,30 @@ def test_the_class_average_is_the_mean_of_the_nine_columns(identity_run):
         assert row["avg"] == pytest.approx(sum(present) / len(present), abs=1e-9), key
 
 
+def test_accuracy_columns_are_recalls_unless_asked_for_the_conventions_own(identity_run, tmp_path):
+    _, result = identity_run
+    scores = result.task.details["results"]["mfnet"]["target_only"]["splits"]["test"]["scores"]
+    row = result.task.rows["target_only"]
+    assert row["car"] == pytest.approx(scores["recall"][1]) and row["unlab"] == pytest.approx(scores["recall"][0])
+    assert row["mIoU"] == pytest.approx(scores["miou"])
+    again = quiet_fit(recipe({"protocols": ["target_only"], "test_splits": ["test"], "accuracy": "convention"}),
+                      tmp_path / "r")
+    scores = again.task.details["results"]["mfnet"]["target_only"]["splits"]["test"]["scores"]
+    assert scores["accuracy_is"] == "precision"  # the MFNet code's column-normalised "accuracy"
+    assert again.task.rows["target_only"]["car"] == pytest.approx(scores["precision"][1])
+    assert again.task.rows["target_only"]["mIoU"] == pytest.approx(row["mIoU"])
+
+
+def test_repeats_give_a_spread(tmp_path):
+    result = quiet_fit(recipe({"protocols": ["source_only"], "test_splits": ["test"], "repeats": 2}),
+                       tmp_path / "r")
+    row = result.task.rows["source_only"]
+    assert "mIoU_std" in row and "avg_std" in row
+    heads = result.task.details["results"]["mfnet"]["source_only"]["heads"]
+    assert [h["seed"] for h in heads] == [0, 1]
+    assert row["mIoU"] == pytest.approx(sum(h["splits"]["test"]["mIoU"] for h in heads) / 2)
+
+
 def test_identity_adapted_equals_source_only(identity_run):
     # With the identity method, "adapted" trains on the same raw source images with the same seed.
     _, result = identity_run

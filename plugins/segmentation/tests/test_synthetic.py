@@ -1,0 +1,164 @@
+"""The synthetic driving scenes: the item contract, determinism, the splits, the classes and the two renderings."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+_PLUGIN = Path(__file__).resolve().parents[1]
+for _p in (_PLUGIN, _PLUGIN.parents[1]):  # the plugin, then the repository root (the core)
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+from domadapt.config import build  # noqa: E402
+from domadapt.errors import RecipeError  # noqa: E402
+from domadapt_segmentation import data, synthetic  # noqa: E402
+from domadapt_segmentation.synthetic import SyntheticDrivingSource, render_mask, render_scene  # noqa: E402
+
+SMALL = {"size": [48, 64], "train": 12, "val": 6, "test": 10}
+
+
+def source(**options) -> SyntheticDrivingSource:
+    return SyntheticDrivingSource(build(SyntheticDrivingSource.Config, options))
+
+
+def test_source_attributes():
+    s = SyntheticDrivingSource()
+    assert s.description.startswith("synthetic driving scenes (a stand-in for the MFNet dataset")
+    assert "\n" not in s.description
+    assert synthetic.CLASS_NAMES is data.CLASS_NAMES and s.class_names == data.CLASS_NAMES and s.num_classes == 9
+    assert s.splits == ("train", "val", "test", "test_day", "test_night")
+    c = s.config
+    assert (c.modality, c.seed, c.size, c.train, c.val, c.test) == ("rgb", 0, [96, 128], 240, 40, 120)
+    assert [len(s.load(split)) for split in s.splits] == [240, 40, 120, 60, 60]
+    assert "stand-in" in s.load("test_night").description
+
+
+@pytest.mark.parametrize("modality, channels", [("rgb", 3), ("thermal", 1), ("rgbt", 4)])
+def test_items_per_modality(modality, channels):
+    ds = source(modality=modality, **SMALL).load("val")
+    for i in (0, 1):
+        image, mask = ds[i]
+        assert image.dtype == torch.float32 and image.shape == (channels, 48, 64)
+        assert 0.0 <= image.min() and image.max() <= 1.0 and image.std() > 0.02
+        assert mask.dtype == torch.int64 and mask.shape == (48, 64)
+        assert 0 <= mask.min() and mask.max() <= 8
+        assert torch.equal(ds.target(i), mask)
+
+
+def test_rgbt_stacks_the_rgb_and_thermal_renderings_of_one_scene():
+    rgb, thermal, both = (source(modality=m, **SMALL).load("train") for m in ("rgb", "thermal", "rgbt"))
+    for i in (0, 3):
+        assert torch.equal(both[i][0][:3], rgb[i][0]) and torch.equal(both[i][0][3:], thermal[i][0])
+        assert torch.equal(rgb[i][1], thermal[i][1]) and rgb.name(i) == thermal.name(i)
+
+
+def test_default_size():
+    image, mask = source(modality="rgbt").load("test")[1]
+    assert image.shape == (4, 96, 128) and mask.shape == (96, 128)
+
+
+def test_deterministic_by_seed_and_different_across_splits():
+    a, b = source(**SMALL).load("train"), source(**SMALL).load("train")
+    for i in (0, 5):
+        assert torch.equal(a[i][0], b[i][0]) and torch.equal(a[i][1], b[i][1])
+    other = source(seed=1, **SMALL).load("train")
+    assert not torch.equal(a[0][0], other[0][0])
+    firsts = [source(**SMALL).load(split)[0][0] for split in ("train", "val", "test")]
+    assert not torch.equal(firsts[0], firsts[1]) and not torch.equal(firsts[1], firsts[2])
+    assert not torch.equal(a[0][0], a[1][0])
+    assert np.array_equal(render_mask(0, "train", 4, (48, 64)), render_scene(0, "train", 4, (48, 64)).mask)
+
+
+def test_test_is_test_day_and_test_night():
+    s = source(**SMALL)
+    test, day, night = s.load("test"), s.load("test_day"), s.load("test_night")
+    assert len(day) == len(night) == 5
+    assert sorted([day.name(i) for i in range(5)] + [night.name(i) for i in range(5)]) == \
+        sorted(test.name(i) for i in range(10))
+    assert all(day.name(i).endswith("D") and not day.is_night(i) for i in range(5))
+    assert all(night.name(i).endswith("N") and night.is_night(i) for i in range(5))
+    assert day.name(2) == test.name(4) == "test_00004D" and night.name(0) == test.name(1) == "test_00001N"
+    assert torch.equal(day[2][0], test[4][0]) and torch.equal(night[1][1], test[3][1])
+
+
+def test_train_mixes_day_and_night_like_mfnet():
+    ds = SyntheticDrivingSource().load("train")
+    share = np.mean([ds.is_night(i) for i in range(len(ds))])
+    assert 0.35 < share < 0.6
+    assert all(ds.name(i) == f"train_{i:05d}{'N' if ds.is_night(i) else 'D'}" for i in (0, 1, 2))
+
+
+def test_every_class_appears_in_the_default_train_split():
+    ds = SyntheticDrivingSource().load("train")
+    counts = np.zeros(9, np.int64)
+    for i in range(len(ds)):
+        counts += np.bincount(ds.target(i).flatten().numpy(), minlength=9)
+    assert (counts > 0).all()
+    freq = counts / counts.sum()
+    assert freq[0] > 0.85                      # most pixels unlabeled (road included)
+    assert freq[1] == freq[1:].max()           # cars the most common object class
+
+
+def test_night_is_darker_in_rgb():
+    s = source(modality="rgb")
+    day, night = s.load("test_day"), s.load("test_night")
+    d = np.mean([day[i][0].mean().item() for i in range(6)])
+    n = np.mean([night[i][0].mean().item() for i in range(6)])
+    assert n < 0.7 * d
+
+
+def test_thermal_people_and_cars_are_warmer_than_the_background():
+    ds = source(modality="thermal").load("test")
+    warmer = {1: [], 2: []}
+    for i in range(16):
+        image, mask = ds[i]
+        t, m = image[0], mask
+        background = t[m == 0].mean()
+        for c in warmer:
+            if (m == c).sum() >= 4:
+                warmer[c].append((t[m == c].mean() - background).item())
+    for c, diffs in warmer.items():
+        assert len(diffs) >= 4 and np.mean(diffs) > 0.03, (data.CLASS_NAMES[c], diffs)
+
+
+def test_the_renderings_differ_in_their_intensities():
+    """By day the bright sky is the coldest thing: RGB brightness and thermal are anti-correlated."""
+    day = source(modality="rgbt").load("test_day")
+    corr = []
+    for i in range(4):
+        image = day[i][0]
+        corr.append(np.corrcoef(image[:3].mean(0).flatten().numpy(), image[3].flatten().numpy())[0, 1])
+    assert np.mean(corr) < 0.0
+
+
+@pytest.mark.parametrize("options, key", [
+    ({"size": [16, 128]}, "size"), ({"size": [96]}, "size"), ({"train": 0}, "train"), ({"test": 1}, "test"),
+    ({"val": -3}, "val"), ({"seed": -1}, "seed"), ({"modality": "infrared"}, "modality"), ({"count": 3}, "count"),
+])
+def test_bad_options_name_the_option(options, key):
+    with pytest.raises(RecipeError, match=key):
+        build(SyntheticDrivingSource.Config, options)
+
+
+def test_bad_options_built_directly_are_value_errors():
+    bad = SyntheticDrivingSource.Config(size=[20, 64])
+    with pytest.raises(ValueError, match=r"size \[20, 64\] must be \[height, width\], each at least 32"):
+        bad.check()
+    with pytest.raises(ValueError, match="size"):
+        SyntheticDrivingSource(bad).load("train")
+    with pytest.raises(ValueError, match="modality 'x' must be one of rgb, thermal, rgbt"):
+        SyntheticDrivingSource(SyntheticDrivingSource.Config(modality="x")).check("train")
+
+
+def test_unknown_split_and_check():
+    s = source(**SMALL)
+    with pytest.raises(ValueError, match="unknown split 'night' for the synthetic_driving source"):
+        s.load("night")
+    assert len(s.check("test_night")) == 5
+    with pytest.raises(IndexError):
+        s.load("val")[6]
