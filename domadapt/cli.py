@@ -29,6 +29,23 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+def _print_table(table) -> None:
+    """Print a results table at its natural width when the console is narrower (80 columns in a pipe or a CI
+    log): a wide table (Table II has twelve columns) stays one line per row instead of wrapping every cell."""
+    from rich.measure import Measurement
+
+    natural = Measurement.get(console, console.options.update(max_width=1000), table).maximum
+    if natural <= console.width:
+        console.print(table)
+        return
+    narrow = console.width
+    console.width = natural
+    try:
+        console.print(table)
+    finally:
+        console.width = narrow
+
+
 def _friendly(fn):
     """Turn domadapt errors into one line on stderr and exit code 1 (2 for unexpected errors)."""
 
@@ -105,7 +122,7 @@ def fit(
         return
     console.print(f"trained {r.method.name} in {result.train_seconds:.1f} s; run directory: {result.run_dir}")
     if result.task is not None:
-        console.print(result.task.table(r.method.name))
+        _print_table(result.task.table(r.method.name))
         console.print(f"task {result.task.task} took {result.task_seconds:.1f} s; "
                       f"metrics in {result.run_dir / 'metrics.json'}")
 
@@ -130,7 +147,7 @@ def eval_(
     target = out if out is not None else run / f"eval_{task}.json"
     result = evaluate(run, task, device, progress_factory=_progress_factory(quiet), overrides=set_ or [],
                       out=target, log=_log)
-    console.print(result.table(load_run_recipe(run).method.name))
+    _print_table(result.table(load_run_recipe(run).method.name))
     console.print(f"written {target}")
 
 
@@ -200,7 +217,7 @@ def study(
 
     result = run_study(s, out, only=selected, force=force, show_progress=not quiet, console=console,
                        progress_factory=_progress_factory(quiet), on_run=report)
-    console.print(result.table())
+    _print_table(result.table())
     _log(f"written {', '.join(str(p) for p in result.paths)}")
     for run in result.failures:
         err_console.print(f"[bold red]error:[/] {run.variant} seed {run.seed} ({run.run_dir}): "

@@ -46,7 +46,7 @@ task:
   name: segmentation
   net: mfnet
   protocols: [source_only, adapted, target_only]
-  epochs: 30
+  epochs: 25
   batch_size: 8
   lr: 0.01
   lr_decay: 0.95

@@ -122,3 +122,23 @@ def test_eval_needs_a_known_task_and_a_run(tmp_path, recipe_file):
     empty = tmp_path / "empty"
     empty.mkdir()
     _fails(runner.invoke(app, ["eval", "--task", "classification", "--run", str(empty)]), "not a run directory")
+
+
+def test_a_wide_results_table_prints_one_line_per_row_in_an_80_column_pipe(monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from domadapt import cli
+    from domadapt.tasks import TaskResult
+
+    buffer = io.StringIO()
+    monkeypatch.setattr(cli, "console", Console(file=buffer, width=80, color_system=None))
+    columns = [f"class_{i}" for i in range(12)]
+    result = TaskResult(task="t", rows={"source_only": {c: 12.5 for c in columns},
+                                        "target_only": {c: 99.0 for c in columns}}, title="a wide table")
+    cli._print_table(result.table())
+    lines = buffer.getvalue().splitlines()
+    assert any("Source only" in line and line.count("12.5") == 12 for line in lines)
+    assert any("Target only" in line and line.count("99.0") == 12 for line in lines)
+    assert cli.console.width == 80  # restored
