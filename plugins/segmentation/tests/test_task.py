@@ -224,3 +224,39 @@ def test_crop_rescale_keeps_ids_and_the_pairing():
     assert len(seen) > 1
     same_x, same_m = crop_rescale(x, mask, 0.0, g)
     assert same_x is x and same_m is mask
+
+
+def test_cli_fit_on_a_missing_mfnet_root_is_one_line_and_no_run_directory(tmp_path):
+    import yaml
+
+    root = tmp_path / "nowhere"
+    data = recipe(source={"name": "mfnet", "root": str(root), "modality": "rgb"},
+                  target={"name": "mfnet", "root": str(root), "modality": "thermal"})
+    path = tmp_path / "r.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = CliRunner().invoke(app, ["fit", str(path), "--out", str(tmp_path / "run"), "-q"])
+    assert res.exit_code == 1
+    lines = [line for line in res.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "MFNet root" in lines[0] and "does not exist" in lines[0], res.output
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_label_with_an_id_outside_the_classes_stops_fit_naming_the_file(tmp_path):
+    import numpy as np
+
+    root = tmp_path / "mf"
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    for i, name in enumerate(["a", "b", "c", "d", "e", "f"]):
+        Image.fromarray(np.full((32, 48, 4), 40 * i, dtype=np.uint8)).save(root / "images" / f"{name}.png")
+        label = np.zeros((32, 48), dtype=np.uint8)
+        label[0, 0] = 12 if name == "e" else 1
+        Image.fromarray(label).save(root / "labels" / f"{name}.png")
+    (root / "train.txt").write_text("a\nb\nc\nd\n")
+    (root / "test.txt").write_text("e\nf\n")
+    data = recipe({"test_splits": ["test"]}, source={"name": "mfnet", "root": str(root), "modality": "rgb"},
+                  target={"name": "mfnet", "root": str(root), "modality": "thermal"})
+    with pytest.raises(DataError, match=r"e\.png holds class id 12"):
+        quiet_fit(data, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
