@@ -21,9 +21,9 @@ state dict saved by it (such as its released ``weights/MFNet/final.pth``) loads 
 both then compute exactly what the official modules compute, in training and in eval mode.
 
 :func:`prepare_for_inference` returns a copy for eval-mode inference: batch norms folded, activations in place,
-and on CPU each convolution fused with its activation in one oneDNN primitive, pooling before the activation,
-MFNet's upsampling added into its shortcut in one pass. With ``dtype=torch.bfloat16, channels_last=True`` (on CPUs
-with AMX) that is the fast path ``benchmarks/segmentation.py`` measures.
+on CPU each convolution fused with its activation in one oneDNN primitive, and MFNet rewritten into an equivalent
+form that moves less memory. With ``dtype=torch.bfloat16, channels_last=True`` (on CPUs with AMX) that is the fast
+path ``benchmarks/segmentation.py`` measures against the official code.
 """
 
 from __future__ import annotations
@@ -51,6 +51,13 @@ def _pointwise_conv():
 
 
 _FUSED_CONV = _pointwise_conv()
+
+
+def _cpu_autocast_enabled() -> bool:
+    try:
+        return torch.is_autocast_enabled("cpu")
+    except TypeError:  # torch < 2.4
+        return torch.is_autocast_cpu_enabled()
 
 
 def _pad_to_multiple(x: torch.Tensor, stride: int) -> torch.Tensor:
@@ -89,7 +96,7 @@ def _subpixel_conv(block: "ConvBNAct") -> "ConvBNAct":
     """The sub-pixel form of ``block(F.interpolate(x, scale_factor=2, mode="nearest"))`` for a norm-free 3x3
     block of dilation 1: one 3x3 convolution on the low-resolution ``x`` with four outputs per channel (one per
     output phase, each its kernel's taps summed where they read the same upsampled pixel), to be followed by
-    ``F.pixel_shuffle(·, 2)``. The same function, without ever materialising the upsampled input."""
+    ``F.pixel_shuffle(..., 2)``. The same function, without ever materialising the upsampled input."""
     conv = block.conv
     taps = _SUBPIXEL_TAPS.to(conv.weight.device, torch.float64)
     w = torch.einsum("ayk,bxl,oikl->oabiyx", taps, taps, conv.weight.double())
@@ -141,7 +148,7 @@ class ConvBNAct(nn.Module):
         w = self.conv.weight
         return (self.fast and _FUSED_CONV is not None and isinstance(self.bn, nn.Identity)
                 and x.device.type == "cpu" and x.dtype == w.dtype and x.dtype in (torch.float32, torch.bfloat16)
-                and not torch.is_autocast_enabled("cpu")
+                and not _cpu_autocast_enabled()
                 and not (torch.is_grad_enabled() and (x.requires_grad or w.requires_grad)))
 
     def _fused(self, x: torch.Tensor, activate: bool) -> torch.Tensor:
@@ -493,11 +500,19 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
 
     Every :class:`ConvBNAct` inside ``model`` (any module, not only the three networks here) gets its batch norm's
     running statistics and affine parameters folded into its convolution's weight and bias (the norm becomes
-    ``nn.Identity``), an in-place activation, and ``fast`` set: on CPU the convolution and its activation run as
-    one oneDNN primitive; MFNet's first poolings are taken before the activation (see
-    :meth:`ConvBNAct.forward_pooled`) and all of its 2x2 poolings become maxima of strided views. In eval mode the
-    copy computes what ``model`` computes up to float rounding (the folded weights round differently; in bf16 the
-    fused activation is applied before, not after, rounding to bf16). The copy is in eval mode and its parameters do not require gradients.
+    ``nn.Identity``), an in-place activation, and ``fast`` set: on CPU the convolution and its activation then run
+    as one oneDNN primitive. :class:`MFNet` is also rewritten (see ``MFNet._prepare_inference``): its two first
+    convolutions become one, pooled before its activation; its 2x2 poolings become maxima of strided views; its
+    last convolution reads the half-resolution map in sub-pixel form. So the copy's state dict is not the
+    original's. In eval mode the copy computes what ``model`` computes up to float rounding (the folded weights
+    round differently; in bf16 each fused activation acts before the rounding to bf16, not after). The copy is in
+    eval mode and its parameters do not require gradients; with a gradient asked for (an input that requires
+    one) it falls back to the plain operations, which have one.
+
+    Each of these was kept because it measured faster; ``benchmarks/segmentation.py`` lists what was tried and
+    dropped. MFNet 480x640 inference on 2 shared AMX cores, batch 1: the official model 4.4 images/s in fp32 and
+    16.3 under bf16 autocast with channels_last; this copy 9.7 in fp32 with ``channels_last=True`` and 28 with
+    ``dtype=torch.bfloat16`` as well.
 
     Args:
         model: the network to copy.
@@ -511,8 +526,10 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
         the prepared copy, on ``model``'s device.
 
     Raises:
-        ValueError: when a batch norm to fold keeps no running statistics.
+        ValueError: for a non-floating ``dtype``, or a batch norm to fold that keeps no running statistics.
     """
+    if dtype is not None and not dtype.is_floating_point:
+        raise ValueError(f"dtype must be a floating dtype such as torch.bfloat16; got {dtype}")
     prepared = copy.deepcopy(model).eval()
     for module in prepared.modules():
         if isinstance(module, ConvBNAct):
@@ -530,8 +547,6 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
         if isinstance(module, _SegmentationNet):
             module._prepare_inference()
     if dtype is not None:
-        if not dtype.is_floating_point:
-            raise ValueError(f"dtype must be a floating dtype; got {dtype}")
         prepared = prepared.to(dtype=dtype)
     if channels_last:
         prepared = prepared.to(memory_format=torch.channels_last)

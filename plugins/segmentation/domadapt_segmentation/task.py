@@ -46,6 +46,7 @@ from domadapt.train.trainer import make_adam
 
 from . import metrics as M
 from .data import CLASS_NAMES
+from .nets import _SegmentationNet, prepare_for_inference
 
 __all__ = ["SegmentationTask", "PROTOCOLS", "TABLE_TITLES", "crop_rescale"]
 
@@ -141,6 +142,10 @@ class SegmentationTask(Task):
             mixed_precision: train and run the heads under the run's mixed precision (bf16 / fp16 autocast,
                 channels_last); ``false``: fp32.
             overlays: test images drawn with every protocol's prediction in ``segmentation/overlays_<split>.png``.
+            fast_inference: score this package's heads through :func:`.nets.prepare_for_inference` (batch norm
+                folded, fused convolutions; bf16 weights and channels_last where the run's precision is bf16)
+                rather than under autocast; predictions agree up to float rounding (``benchmarks/segmentation.py``
+                measures both).
         """
 
         net: str | list[str] = "mfnet"
@@ -163,6 +168,7 @@ class SegmentationTask(Task):
         repeats: int = bounded(1, min=1)
         mixed_precision: bool = True
         overlays: int = bounded(4, min=0)
+        fast_inference: bool = True
 
         def check(self) -> None:
             """Raise ValueError naming the first bad option."""
@@ -367,6 +373,12 @@ class SegmentationTask(Task):
         precision = self._precision(env)
         layout = torch.channels_last if precision is not None else torch.contiguous_format
         autocast = precision.autocast if precision is not None else contextlib.nullcontext
+        if self.config.fast_inference and isinstance(head, _SegmentationNet):
+            bf16 = precision is not None and precision.dtype == torch.bfloat16
+            head = prepare_for_inference(head, dtype=torch.bfloat16 if bf16 else None,
+                                         channels_last=precision is not None)
+            if bf16:
+                autocast = contextlib.nullcontext  # the prepared copy computes in bf16 itself
         total = torch.zeros(num_classes, num_classes, dtype=torch.long)
         per_image: list[dict] = []
         kept: dict[int, torch.Tensor] = {}

@@ -260,3 +260,17 @@ def test_a_label_with_an_id_outside_the_classes_stops_fit_naming_the_file(tmp_pa
     with pytest.raises(DataError, match=r"e\.png holds class id 12"):
         quiet_fit(data, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_fast_inference_predicts_what_the_plain_head_predicts(tmp_path):
+    task = {"protocols": ["target_only"], "test_splits": ["test"], "epochs": 2}
+    fast = quiet_fit(recipe({**task, "fast_inference": True}), tmp_path / "fast")
+    plain = quiet_fit(recipe({**task, "fast_inference": False}), tmp_path / "plain")
+
+    def matrix(result):
+        cm = result.task.details["results"]["mfnet"]["target_only"]["splits"]["test"]["confusion_matrix"]
+        return torch.tensor(cm)
+    a, b = matrix(fast), matrix(plain)
+    assert int(a.sum()) == int(b.sum()) == 4 * 32 * 48
+    # The same head (same seed, same training); only rounding differs: at most 1 % of the pixels change class.
+    assert int((a - b).abs().sum()) // 2 <= 0.01 * int(a.sum())
