@@ -8,7 +8,7 @@ name: segmentation_table2
 recipe: ../segmentation_embedded.yaml
 title: "Table II (embedded synthetic driving scenes): per-class accuracy, class average, mIoU, %"
 seeds: [0, 1, 2]
-set: {task.net: [mfnet, segnet]}
+set: {task.net: [mfnet, segnet], task.fast_inference: false}  # scored under autocast, as measured
 variants:
   baselines:
     label: "Source / target only"
