@@ -80,7 +80,8 @@ def _max_pool2(x: torch.Tensor) -> torch.Tensor:
 def _add_upsampled(skip: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """``skip + F.interpolate(y, scale_factor=2, mode="nearest")``, computed in place in ``skip`` in one pass:
     each pixel of ``y`` is added to its 2x2 block of ``skip`` through a broadcasting view (splitting a dimension
-    is a view in any memory layout), so the upsampled map is never materialised. Same values and gradients."""
+    is a view in any memory layout), so the upsampled map is never materialised. The same values; used where no
+    gradient is needed (the backward of an in-place add into a view measured slower than upsampling's)."""
     _, _, h, w = y.shape
     skip.unflatten(3, (w, 2)).unflatten(2, (h, 2)).add_(y[:, :, :, None, :, None])
     return skip
@@ -361,7 +362,12 @@ class MFNet(_SegmentationNet):
         rgb, thermal = self._encode(r1, "rgb"), self._encode(t1, "inf")
         y = torch.cat((rgb[3], thermal[3]), dim=1)
         for level, decode in ((2, self.decode4), (1, self.decode3), (0, self.decode2)):
-            y = decode(_add_upsampled(torch.cat((rgb[level], thermal[level]), dim=1), y))
+            skip = torch.cat((rgb[level], thermal[level]), dim=1)
+            if torch.is_grad_enabled() and (skip.requires_grad or y.requires_grad):
+                # autograd through the in-place broadcast costs more than it saves: the official order
+                y = decode(F.interpolate(y, scale_factor=2.0, mode="nearest") + skip)
+            else:
+                y = decode(_add_upsampled(skip, y))
         if self.decode1_subpixel:
             y = F.pixel_shuffle(self.decode1(y), 2)
         else:
