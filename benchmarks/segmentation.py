@@ -31,29 +31,33 @@ per multiply-accumulate and only convolutions (norms, activations, pooling, addi
 backward convolutions' input and weight gradients; the first convolution needs no input gradient), so they come
 to just under 3x the forward; the optimiser step is not counted. GFLOP/s = FLOPs per image x images/s.
 
+Result (MFNet 480x640 inference, batch 1, 2 shared AMX cores, quiet machine, two runs): official 4.5-5.4 images/s
+in fp32 and 17-20 under bf16 autocast + channels_last; ours 11 prepared in fp32 and 33 on the fast path (550
+GFLOP/s; goal 10, moonshot 20). Training matches the official code (4.2 images/s fast, 2.0 fp32).
+
 What makes ours fast, each measured on MFNet 480x640, batch 1, 2 shared AMX cores (images/s, variants timed in
 the same run; the machine's load moved single numbers by 10-30%, so gains under ~5% were checked with paired,
 interleaved rounds):
 
-* kept: batch norm folded into the convolutions, in-place activations (bf16 autocast 16.2 -> 20.3; fp32 NCHW
-  4.5 -> 5.2); channels_last in fp32 (folded: 4.3 -> 6.8; with all that follows, 9.7-11.6); bf16 weights instead of autocast (about +4%; needed for the
-  next); each convolution fused with its (leaky) ReLU as one oneDNN primitive (``mkldnn._convolution_pointwise``,
-  the kernel ``torch.compile`` emits; 20.1 -> 24.7), 2x2 max-pools as maxima of strided views (2.2 -> 0.8 ms for
-  the 16x480x640 map; with the fused conv 26.3 against 24.7) and conv1's pooling before its activation; the
-  upsampled decoder map added through a broadcasting view into the concatenated shortcut (2.5 -> 2.0 ms at 1/2
-  resolution; exact, used in training too); decode1 in sub-pixel form (3.4 -> 2.3 ms; paired +6%); conv1_rgb and
-  conv1_inf as one 4 -> 32 convolution (2.3 + 1.9-2.4 ms on channel slices -> 2.7 ms; paired +2% at 480x640,
-  +5% at 96x128). SegNet gains most from the fused ReLU (bf16 10.4 -> 15.4): its separate bf16 ReLUs cost a third
-  of its time.
+* kept: batch norm folded into the convolutions, in-place activations (bf16 autocast 16.2 -> 20.3; fp32 NCHW 4.5 ->
+  5.2); channels_last in fp32 (folded: 4.3 -> 6.8; with all that follows, 9.7-11.6); bf16 weights instead of
+  autocast (about +4%; needed for the next); each convolution fused with its (leaky) ReLU as one oneDNN primitive
+  (``mkldnn._convolution_pointwise``, the kernel ``torch.compile`` emits; 20.1 -> 24.7), 2x2 max-pools as maxima of
+  strided views (2.2 -> 0.8 ms for the 16x480x640 map; with the fused conv 26.3 against 24.7) and conv1's pooling
+  before its activation; the upsampled decoder map added through a broadcasting view into the concatenated shortcut
+  (2.5 -> 2.0 ms at 1/2 resolution; exact; inference only, as autograd through it made training 15% slower, 3.6
+  against 4.3); decode1 in sub-pixel form (3.4 -> 2.3 ms; paired +6%); conv1_rgb and conv1_inf as one 4 -> 32
+  convolution (2.3 + 1.9-2.4 ms on channel slices -> 2.7 ms; paired +2% at 480x640, +5% at 96x128). SegNet gains
+  most from the fused ReLU (bf16 10.4 -> 15.4): its separate bf16 ReLUs cost a third of its time.
 * dropped: ``torch.jit.trace`` + ``freeze`` (within noise of eager, 20.9 against 19.8, and it cannot trace the
   fused kernel's arguments); ``torch.jit.optimize_for_inference`` in fp32 (4.2 against 4.3); the oneDNN graph
   fuser (``torch.jit.enable_onednn_fusion``, fails with "could not set attribute to the op" under bf16);
-  ``torch.compile`` with inductor freezing (28.8 against 16.7 for the plain folded model, but on the final eager
-  fast path 19.5-22.4 against 23.1-30.0, 194 against 187 at 96x128, after 7-30 s of compiling: kept only as
-  ``--compile``); prepacked oneDNN weights (3.2 against 3.1 ms per conv); pooling through ``amax`` of a reshaped
-  view (13 ms against 2.2); writing the decoder sum into slices with ``out=`` (5.7 against 2.5 ms); batches at
-  480x640 (batch 4: 21-22 against 23-30 at batch 1). At 96x128, by contrast, batches pay: 510 images/s at batch 8
-  against 187 at batch 1 (``--batch 8``).
+  ``torch.compile`` with inductor freezing (compiled 28.8 against eager 16.7 before the eager fusions above, but
+  against the final eager fast path 19.5-22.4 compiled against 23.1-30.0 eager, and 194 against 187 at 96x128,
+  after 7-30 s of compiling: kept only as ``--compile``); prepacked oneDNN weights (3.2 against 3.1 ms per conv);
+  pooling through ``amax`` of a reshaped view (13 ms against 2.2); writing the decoder sum into slices with ``out=``
+  (5.7 against 2.5 ms); batches at 480x640 (batch 4: 21-22 against 23-30 at batch 1). At 96x128, by contrast,
+  batches pay: 651 images/s at batch 8 against 185 at batch 1 in the final runs (``--batch 8``).
 
 ``--official PATH`` takes a checkout of haqishen/MFNet-pytorch outside this repository (e.g. ``git worktree add``
 or ``git archive`` of a fetched copy); its ``model/MFNet.py`` and ``model/SegNet.py`` are imported by file path.

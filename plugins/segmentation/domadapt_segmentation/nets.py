@@ -516,9 +516,9 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
     one) it falls back to the plain operations, which have one.
 
     Each of these was kept because it measured faster; ``benchmarks/segmentation.py`` lists what was tried and
-    dropped. MFNet 480x640 inference on 2 shared AMX cores, batch 1: the official model 4.4 images/s in fp32 and
-    16.3 under bf16 autocast with channels_last; this copy 9.7 in fp32 with ``channels_last=True`` and 28 with
-    ``dtype=torch.bfloat16`` as well.
+    dropped. MFNet 480x640 inference on 2 shared AMX cores, batch 1 (two runs): the official model 4.5-5.4
+    images/s in fp32 and 17-20 under bf16 autocast with channels_last; this copy 11 in fp32 with
+    ``channels_last=True`` and 33 (550 GFLOP/s) with ``dtype=torch.bfloat16`` as well.
 
     Args:
         model: the network to copy.
