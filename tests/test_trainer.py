@@ -368,3 +368,21 @@ def test_adam_is_fused_where_the_device_has_the_kernel_and_steps_like_the_defaul
         params[name] = p.detach()
     assert (params["fused"] - start).abs().max() > 1e-3  # it moved
     torch.testing.assert_close(params["fused"], params["default"], atol=1e-6, rtol=0)
+
+
+def test_losses_are_moved_to_the_runs_device(tmp_path, monkeypatch):
+    # A loss may hold buffers or a frozen net; the trainer must put it where the method runs. On CPU the move is a
+    # no-op, so the test records the call itself.
+    from domadapt.losses.cycle import CycleLoss
+
+    moved = []
+    original = CycleLoss.to
+
+    def recording_to(self, *args, **kwargs):
+        moved.append(args[0] if args else kwargs.get("device"))
+        return original(self, *args, **kwargs)
+    monkeypatch.setattr(CycleLoss, "to", recording_to)
+    from domadapt.api import fit
+
+    fit(parse_recipe(tiny_recipe_data()), tmp_path / "run", show_progress=False, log=lambda _: None)
+    assert moved and all(torch.device(d).type == "cpu" for d in moved)

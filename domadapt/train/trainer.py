@@ -192,7 +192,8 @@ class Trainer:
         self._init_distributed()
         r, cfg = self.recipe, self.recipe.train
         method = place_method(build_method(r), r, self.device)
-        losses = [(spec.name, spec.weight, spec.cls(spec.config)) for spec in r.losses]
+        # Losses live on the run's device: a loss may hold buffers or a frozen network (a perceptual loss's backbone).
+        losses = [(spec.name, spec.weight, spec.cls(spec.config).to(self.device)) for spec in r.losses]
         for i, (_, _, loss) in enumerate(losses):
             for j, pool in enumerate(getattr(loss, "pools", {}).values()):
                 pool.generator.manual_seed(r.seed * 1000 + i * 10 + j + self.rank * 100_003)
