@@ -375,6 +375,20 @@ class MFNet(_SegmentationNet):
         return y[:, :, :h, :w]
 
 
+def _pool_index_forward(net: _SegmentationNet, x: torch.Tensor, encoders, decoders) -> torch.Tensor:
+    """SegNet's forward: each encoder stage then a 2x2 max-pool keeping its indices; each decoder stage (deepest
+    first) after ``max_unpool`` with the matching indices; the logits cropped back to the input's size."""
+    h, w = x.shape[-2:]
+    x = net._prepare(x)
+    indices = []
+    for encoder in encoders:
+        x, idx = F.max_pool2d(encoder(x), 2, return_indices=True)
+        indices.append(idx)
+    for decoder, idx in zip(decoders, reversed(indices)):
+        x = decoder(F.max_unpool2d(x, idx, 2))
+    return x[:, :, :h, :w]
+
+
 class SegNet(_SegmentationNet):
     """The narrow SegNet of the official MFNet code, the baseline the MFNet paper compares with.
 
@@ -419,15 +433,9 @@ class SegNet(_SegmentationNet):
         Raises:
             ValueError: when the input is not 4-D or its channels differ from ``in_channels``.
         """
-        h, w = x.shape[-2:]
-        x = self._prepare(x)
-        indices = []
-        for i in range(1, 6):
-            x, idx = F.max_pool2d(getattr(self, f"down{i}")(x), 2, return_indices=True)
-            indices.append(idx)
-        for i in range(5, 0, -1):
-            x = getattr(self, f"up{i}")(F.max_unpool2d(x, indices[i - 1], 2))
-        return x[:, :, :h, :w]
+        encoders = [getattr(self, f"down{i}") for i in range(1, 6)]
+        decoders = [getattr(self, f"up{i}") for i in range(5, 0, -1)]
+        return _pool_index_forward(self, x, encoders, decoders)
 
 
 class SegNetVGG16(_SegmentationNet):
@@ -486,15 +494,7 @@ class SegNetVGG16(_SegmentationNet):
         Raises:
             ValueError: when the input is not 4-D or its channels differ from ``in_channels``.
         """
-        h, w = x.shape[-2:]
-        x = self._prepare(x)
-        indices = []
-        for encoder in self.encoders:
-            x, idx = F.max_pool2d(encoder(x), 2, return_indices=True)
-            indices.append(idx)
-        for decoder, idx in zip(self.decoders, reversed(indices)):
-            x = decoder(F.max_unpool2d(x, idx, 2))
-        return x[:, :, :h, :w]
+        return _pool_index_forward(self, x, self.encoders, self.decoders)
 
 
 SEGMENTATION_NETS = {"mfnet": MFNet, "segnet": SegNet, "segnet_vgg16": SegNetVGG16}

@@ -205,9 +205,6 @@ class SegmentationTask(Task):
         def nets(self) -> list[str]:
             return [self.net] if isinstance(self.net, str) else list(self.net)
 
-    def __init__(self, config: SegmentationTask.Config | None = None):
-        super().__init__(config)
-
     # ---- data ---------------------------------------------------------------------------------------------------
 
     def _splits_needed(self) -> list[tuple[str, str, str]]:
@@ -441,7 +438,8 @@ class SegmentationTask(Task):
         suffix = SPLIT_TITLES.get(split, split) if split is not None else ""
         return title if split == self.config.test_splits[0] or not suffix else f"{title} ({suffix})"
 
-    def _head_seed(self, env: TaskEnv, r: int):
+    @staticmethod
+    def _head_seed(env: TaskEnv):
         if torch.device(env.device).type == "cuda":
             index = torch.device(env.device).index
             return torch.random.fork_rng(devices=[index if index is not None else torch.cuda.current_device()])
@@ -484,7 +482,7 @@ class SegmentationTask(Task):
                 for r in range(cfg.repeats):
                     seed = env.seed + r
                     # fork_rng: seeding a head must not change the random state of the caller (the core's run).
-                    with self._head_seed(env, r):
+                    with self._head_seed(env):
                         t1 = time.perf_counter()
                         head = self._fit(env, net, protocol, data, k, seed)
                         per_head: dict[str, Any] = {"seed": seed, "train_seconds": time.perf_counter() - t1,
