@@ -98,6 +98,8 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
     return TaskEnv(
         method=method, method_name=recipe.method.name,
         source=recipe.source.cls(recipe.source.config), target=recipe.target.cls(recipe.target.config),
+        domains={spec.domain: spec.cls(spec.config) for spec in recipe.domains},
+        source_domain=recipe.source_domain, target_domain=recipe.target_domain,
         image_size=recipe.data.image_size, channels=recipe.data.channels, interpolation=recipe.data.interpolation,
         device=device, seed=recipe.seed,
         run_dir=run_dir, autocast=precision.autocast if precision is not None else contextlib.nullcontext,
@@ -253,12 +255,13 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     from .train.precision import resolve_device
     from .train.trainer import load_method
 
-    try:
-        domain = check_domain(domain)
-    except ValueError as exc:
-        raise RecipeError(str(exc), "--domain") from None
     run_dir, images, out = Path(run_dir), Path(images), Path(out)
     recipe = load_run_recipe(run_dir)
+    if domain not in recipe.domain_names:
+        try:
+            domain = check_domain(domain, recipe.domain_names)
+        except ValueError as exc:
+            raise RecipeError(str(exc), "--domain") from None
     if images.is_dir():
         paths = list_images(images)
     elif images.is_file():

@@ -22,6 +22,7 @@ class RecipeError(DomadaptError):
     def __init__(self, message: str, path: str = "", source: str | None = None):
         self.path = path
         self.source = source
+        self.message = message
         where = ""
         if source and path:
             where = f"{source}: {path}: "

@@ -20,23 +20,33 @@ from .config import bounded, build, convert, to_dict
 from .data.transforms import size_hw
 from .errors import PluginError, RecipeError
 
-__all__ = ["Recipe", "PluginSpec", "LossSpec", "DataConfig", "TrainConfig", "load_recipe", "parse_recipe",
+__all__ = ["Recipe", "PluginSpec", "LossSpec", "DomainSpec", "OptimGroup", "DataConfig", "TrainConfig", "load_recipe", "parse_recipe",
            "apply_overrides", "dump_recipe"]
 
 
 @dataclass
 class DataConfig:
-    """Where the two domains come from and how training images are prepared.
+    """Where the domains come from and how training images are prepared.
 
-    ``source`` is domain A (labelled for the task), ``target`` is domain B. Training images are resized to
-    ``load_size``, randomly cropped to ``image_size`` and (if ``flip``) randomly flipped, as in CycleGAN's
-    ``resize_and_crop`` preprocessing; evaluation images are resized to ``image_size`` unless the task asks for
-    another size (the nets are fully convolutional). Sizes are one int (a square) or ``[height, width]``.
-    Resizing is antialiased ``bilinear`` (the default) or ``bicubic`` (the official CycleGAN code's PIL resize).
+    Two spellings name the domains. The two-domain one: ``source`` is domain A (labelled for the task) and
+    ``target`` domain B, each a data source (a mapping with ``name``). The general one: ``domains``, a mapping of
+    domain names to data sources (or a list of sources, named ``A``, ``B``, ``C``, ...), for methods that take any
+    number of domains; then ``source`` and ``target`` may name the domains the task uses as its source and target
+    (default: the first two).
+
+    Training images are resized to ``load_size``, randomly cropped to ``image_size`` and (if ``flip``) randomly
+    flipped, as in CycleGAN's ``resize_and_crop`` preprocessing; ``augment`` (a list of registered transforms,
+    ``[{name: flip}, {name: perspective}, ...]``) replaces the crop and flip with its own list, applied after the
+    resize to ``load_size`` and identically to every domain (images not at ``image_size`` after it are resized to
+    it). Evaluation images are resized to ``image_size`` unless the task asks for another size (the nets are fully
+    convolutional). Sizes are one int (a square) or ``[height, width]``. Resizing is antialiased ``bilinear`` (the
+    default) or ``bicubic`` (the official CycleGAN code's PIL resize).
     """
 
-    source: dict[str, Any]
-    target: dict[str, Any]
+    source: dict[str, Any] | str | None = None
+    target: dict[str, Any] | str | None = None
+    domains: dict[str, dict[str, Any]] | list[dict[str, Any]] | None = None
+    augment: list[dict[str, Any]] | None = None
     image_size: int | list[int] = bounded(128, min=8)
     load_size: int | list[int] | None = None
     flip: bool = True
@@ -63,8 +73,24 @@ class DataConfig:
 
 
 @dataclass
+class OptimGroup:
+    """Adam settings of one group of nets; an unset field takes the ``train`` section's value."""
+
+    lr: float | None = bounded(None, min=0.0, min_exclusive=True)
+    beta1: float | None = bounded(None, min=0.0, max=1.0)
+    beta2: float | None = bounded(None, min=0.0, max=1.0)
+    weight_decay: float | None = bounded(None, min=0.0)
+
+
+@dataclass
 class TrainConfig:
-    """The invariance learner's optimisation, after CycleGAN: Adam(2e-4, 0.5), constant then linear decay."""
+    """The invariance learner's optimisation, after CycleGAN: Adam(2e-4, 0.5), constant then linear decay.
+
+    ``generator`` and ``discriminator`` override the Adam settings (``lr``, ``beta1``, ``beta2``,
+    ``weight_decay``) for the method's generator nets (generators, encoders, decoder, invariant model) and for its
+    discriminators. ``critic_steps``: discriminator updates per generator update (the generator steps on every
+    ``critic_steps``-th step; the discriminators on every step).
+    """
 
     epochs: int = bounded(200, min=1, doc="total epochs (constant + decay)")
     decay_epochs: int = bounded(100, min=0, doc="the last epochs over which the learning rate decays linearly")
@@ -73,6 +99,10 @@ class TrainConfig:
     lr: float = bounded(2e-4, min=0.0, min_exclusive=True)
     beta1: float = bounded(0.5, min=0.0, max=1.0)
     beta2: float = bounded(0.999, min=0.0, max=1.0)
+    weight_decay: float = bounded(0.0, min=0.0)
+    generator: OptimGroup = field(default_factory=OptimGroup)
+    discriminator: OptimGroup = field(default_factory=OptimGroup)
+    critic_steps: int = bounded(1, min=1)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     precision: Literal["fp32", "bf16", "fp16", "auto"] = "fp32"
     channels_last: bool = False
@@ -85,6 +115,12 @@ class TrainConfig:
     def check(self) -> None:
         if self.decay_epochs > self.epochs:
             raise ValueError(f"decay_epochs {self.decay_epochs} is larger than epochs {self.epochs}")
+
+    def adam(self, group: str) -> dict[str, Any]:
+        """``lr``, ``betas`` and ``weight_decay`` of ``group`` (``generator`` or ``discriminator``)."""
+        g: OptimGroup = getattr(self, group)
+        pick = lambda name: getattr(self, name) if getattr(g, name) is None else getattr(g, name)  # noqa: E731
+        return {"lr": pick("lr"), "betas": (pick("beta1"), pick("beta2")), "weight_decay": pick("weight_decay")}
 
 
 @dataclass
@@ -101,12 +137,26 @@ class PluginSpec:
 
 @dataclass
 class LossSpec(PluginSpec):
-    """A resolved constraint loss with its weight in the objective."""
+    """A resolved constraint loss with its weight in the objective; ``use`` is the registered loss it is an
+    instance of (its own ``name`` unless the recipe says ``use:``, so one loss class can appear under several
+    names)."""
 
     weight: float = 1.0
+    use: str = ""
+
+    def __post_init__(self):
+        self.use = self.use or self.name
 
     def to_dict(self) -> dict[str, Any]:
-        return {"weight": self.weight, **(to_dict(self.config) or {})}
+        head = {"weight": self.weight} if self.use == self.name else {"use": self.use, "weight": self.weight}
+        return {**head, **(to_dict(self.config) or {})}
+
+
+@dataclass
+class DomainSpec(PluginSpec):
+    """A resolved domain: its ``domain`` name in the recipe and its data source (``name``, ``cls``, ``config``)."""
+
+    domain: str = ""
 
 
 @dataclass
@@ -116,18 +166,51 @@ class Recipe:
     name: str
     seed: int
     data: DataConfig
-    source: PluginSpec
-    target: PluginSpec
+    domains: list[DomainSpec]
     method: PluginSpec
     losses: list[LossSpec]
     train: TrainConfig
     task: PluginSpec | None
     origin: str = ""
+    augment: list[PluginSpec] = field(default_factory=list)
+    source_domain: str = "A"
+    target_domain: str = "B"
+
+    def domain(self, name: str) -> DomainSpec:
+        """The domain called ``name``."""
+        for spec in self.domains:
+            if spec.domain == name:
+                return spec
+        raise KeyError(f"unknown domain {name!r}; the recipe's domains: {', '.join(self.domain_names)}")
+
+    @property
+    def domain_names(self) -> tuple[str, ...]:
+        return tuple(spec.domain for spec in self.domains)
+
+    @property
+    def source(self) -> DomainSpec:
+        """The task's source domain (domain A of the two-domain spelling)."""
+        return self.domain(self.source_domain)
+
+    @property
+    def target(self) -> DomainSpec:
+        """The task's target domain (domain B of the two-domain spelling)."""
+        return self.domain(self.target_domain)
 
     def to_dict(self) -> dict[str, Any]:
         data = to_dict(self.data)
-        data["source"] = self.source.to_dict()
-        data["target"] = self.target.to_dict()
+        if self.data.domains is None:
+            # The two-domain spelling stays as it was written (and as runs saved before ``domains`` existed).
+            data["source"] = self.source.to_dict()
+            data["target"] = self.target.to_dict()
+            del data["domains"]
+        else:
+            data["domains"] = {spec.domain: spec.to_dict() for spec in self.domains}
+            data["source"], data["target"] = self.source_domain, self.target_domain
+        if data.get("augment") is None:
+            del data["augment"]
+        else:
+            data["augment"] = [spec.to_dict() for spec in self.augment]
         return {
             "name": self.name,
             "seed": self.seed,
@@ -151,24 +234,93 @@ class _RecipeFile:
 
 
 def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type = PluginSpec, **extra: Any):
+    """Resolve one plugin mapping. A ``PluginSpec`` / ``DomainSpec`` is named by its ``name`` key; a loss is
+    named by its recipe key (``extra["name"]``) and resolves the registered loss ``use`` (default: its key)."""
     if not isinstance(spec, dict):
         raise RecipeError(f"expected a mapping with a 'name' key, got {spec!r}", path, source)
     params = dict(spec)
-    name = params.pop("name", None) if spec_cls is PluginSpec else extra.pop("name")
-    if not isinstance(name, str):
-        raise RecipeError(f"missing plugin name (a string under 'name'), got {name!r}", f"{path}.name", source)
+    is_loss = spec_cls is LossSpec
+    if is_loss:
+        name = extra.pop("name")
+        lookup = params.pop("use", name)
+        if not isinstance(lookup, str):
+            raise RecipeError(f"expected the name of a registered loss, got {lookup!r}", f"{path}.use", source)
+        extra["use"] = lookup
+        where = f"{path}.use" if lookup != name else path
+    else:
+        name = params.pop("name", None)
+        if not isinstance(name, str):
+            raise RecipeError(f"missing plugin name (a string under 'name'), got {name!r}", f"{path}.name", source)
+        lookup, where = name, f"{path}.name"
     try:
-        cls = registry.load(kind, name)
+        cls = registry.load(kind, lookup)
     except PluginError as exc:
-        raise RecipeError(str(exc), f"{path}.name" if spec_cls is PluginSpec else path, source) from None
+        raise RecipeError(str(exc), where, source) from None
     config_cls = getattr(cls, "Config", None)
     if config_cls is None:
         if params:
-            raise RecipeError(f"{kind[:-1]} {name!r} takes no options, got {sorted(params)}", path, source)
+            raise RecipeError(f"{kind[:-1]} {lookup!r} takes no options, got {sorted(params)}", path, source)
         config = None
     else:
         config = build(config_cls, params, path, source)
     return spec_cls(name=name, cls=cls, config=config, **extra)
+
+
+def _domain_letters(n: int) -> list[str]:
+    return [chr(ord("A") + i) if i < 26 else f"D{i}" for i in range(n)]
+
+
+def _resolve_domains(data_raw: dict[str, Any], source: str | None) -> tuple[list[DomainSpec], str, str]:
+    """The recipe's domains and the names of the task's source and target domain."""
+    domains = data_raw.get("domains")
+    if domains is None:
+        for key in ("source", "target"):
+            if key not in data_raw or data_raw[key] is None:
+                raise RecipeError("missing required key (or give data.domains)", f"data.{key}", source)
+            if not isinstance(data_raw[key], dict):
+                raise RecipeError(f"expected a data source (a mapping with a 'name' key), got {data_raw[key]!r}",
+                                  f"data.{key}", source)
+        return ([_resolve("datasets", data_raw["source"], "data.source", source, DomainSpec, domain="A"),
+                 _resolve("datasets", data_raw["target"], "data.target", source, DomainSpec, domain="B")], "A", "B")
+    if isinstance(domains, list):
+        named = list(zip(_domain_letters(len(domains)), domains))
+        paths = [f"data.domains[{i}]" for i in range(len(domains))]
+    elif isinstance(domains, dict):
+        named = [(str(k), v) for k, v in domains.items()]
+        paths = [f"data.domains.{k}" for k, _ in named]
+    else:
+        raise RecipeError(f"expected a mapping of domain names to data sources, or a list of data sources, got "
+                          f"{domains!r}", "data.domains", source)
+    if len(named) < 2:
+        raise RecipeError(f"at least two domains are needed, got {len(named)}", "data.domains", source)
+    specs = [_resolve("datasets", spec, path, source, DomainSpec, domain=name)
+             for (name, spec), path in zip(named, paths)]
+    names = [s.domain for s in specs]
+    chosen = []
+    for key, default in (("source", names[0]), ("target", names[1])):
+        value = data_raw.get(key)
+        if value is None:
+            value = default
+        if isinstance(value, dict):
+            raise RecipeError("with data.domains, data." + key + " names one of the domains (a string), not a data "
+                              "source; put the source under data.domains", f"data.{key}", source)
+        if value not in names:
+            raise RecipeError(f"unknown domain {value!r}; the recipe's domains: {', '.join(names)}",
+                              f"data.{key}", source)
+        chosen.append(value)
+    if chosen[0] == chosen[1]:
+        raise RecipeError(f"the task's source and target are both domain {chosen[0]!r}; name two different domains",
+                          "data.target", source)
+    return specs, chosen[0], chosen[1]
+
+
+def _check_domain_count(method: PluginSpec, n: int, source: str | None) -> None:
+    low, high = getattr(method.cls, "domain_count", (2, 2))
+    if n < low or (high is not None and n > high):
+        takes = f"exactly {low}" if low == high else (f"{low} or more" if high is None else f"{low} to {high}")
+        raise RecipeError(f"method {method.name!r} takes {takes} domains, the recipe gives {n}; "
+                          f"use a method for any number of domains (e.g. 'fdn') or fewer domains", "data.domains"
+                          if n != 2 else "method", source)
 
 
 def parse_recipe(data: Any, source: str | None = None) -> Recipe:
@@ -179,13 +331,13 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
     """
     raw = build(_RecipeFile, data, "", source)
     data_raw = dict(raw.data)
-    for key in ("source", "target"):
-        if key not in data_raw:
-            raise RecipeError("missing required key", f"data.{key}", source)
-    src = _resolve("datasets", data_raw["source"], "data.source", source)
-    tgt = _resolve("datasets", data_raw["target"], "data.target", source)
+    domains, source_domain, target_domain = _resolve_domains(data_raw, source)
     data_cfg = build(DataConfig, data_raw, "data", source)
+    augment = []
+    for i, item in enumerate(data_cfg.augment or []):
+        augment.append(_resolve("transforms", item, f"data.augment[{i}]", source))
     method = _resolve("methods", raw.method, "method", source)
+    _check_domain_count(method, len(domains), source)
     losses = []
     for loss_name, params in raw.losses.items():
         path = f"losses.{loss_name}"
@@ -196,7 +348,11 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
         weight = convert(params.pop("weight", 1.0), float, f"{path}.weight", source)  # a finite float
         if weight < 0:
             raise RecipeError(f"expected a non-negative number, got {weight!r}", f"{path}.weight", source)
-        losses.append(_resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name, weight=weight))
+        spec = _resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name, weight=weight)
+        check_config = getattr(spec.cls, "check_config", None)
+        if check_config is not None:
+            check_config(spec.config, path, source)  # e.g. a perceptual loss's backbone weights are at hand
+        losses.append(spec)
     if losses and not getattr(method.cls, "trainable", True):
         raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
                           f"remove {', '.join(s.name for s in losses)}", "losses", source)
@@ -206,8 +362,9 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
         needs = needs_for(spec.config) if needs_for else getattr(spec.cls, "needs", ())
         missing = [t for t in needs if t not in produces]
         if missing:
+            what = spec.name if spec.use == spec.name else f"{spec.name} (use: {spec.use})"
             raise RecipeError(
-                f"loss {spec.name!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
+                f"loss {what!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
                 f"(it produces: {', '.join(sorted(produces)) or 'nothing'})", f"losses.{spec.name}", source)
     check_data = getattr(method.cls, "check_data", None)
     if check_data is not None:
@@ -217,8 +374,16 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
             raise RecipeError(f"{exc} (method {method.name!r})", "data.image_size", source) from None
     task = _resolve("tasks", raw.task, "task", source) if raw.task is not None else None
     train = build(TrainConfig, raw.train, "train", source)
-    return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, source=src, target=tgt, method=method,
-                  losses=losses, train=train, task=task, origin=source or "")
+    for spec in losses:
+        check_train = getattr(spec.cls, "check_train", None)
+        if check_train is not None:
+            try:
+                check_train(train)
+            except ValueError as exc:
+                raise RecipeError(f"{exc} (loss {spec.name!r})", "train.batch_size", source) from None
+    return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, domains=domains, method=method,
+                  losses=losses, train=train, task=task, origin=source or "", augment=augment,
+                  source_domain=source_domain, target_domain=target_domain)
 
 
 def _parse_value(text: str) -> Any:

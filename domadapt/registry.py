@@ -33,12 +33,13 @@ GROUPS: dict[str, str] = {
     "tasks": "domadapt.tasks",
     "descriptors": "domadapt.descriptors",
     "heads": "domadapt.heads",
+    "transforms": "domadapt.transforms",
 }
 AUTOLOAD_ENV = "DOMADAPT_NO_PLUGIN_AUTOLOAD"
 LOCAL = "<local>"
 UNKNOWN_DISTRIBUTION = "<unknown distribution>"
 _SINGULAR = {"methods": "method", "losses": "loss", "datasets": "dataset", "tasks": "task",
-             "descriptors": "descriptor", "heads": "head"}
+             "descriptors": "descriptor", "heads": "head", "transforms": "transform"}
 T = TypeVar("T")
 
 

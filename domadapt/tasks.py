@@ -127,6 +127,10 @@ class TaskEnv:
         batch_size: images per batch of :meth:`encode`, :meth:`batches` and :meth:`encoded`.
         num_workers: data-loader processes that read images for :meth:`batches` and :meth:`encoded`.
         log: where a task says something the user should see (a line on the console).
+        domains: every domain of the recipe, name -> data source (``source`` and ``target`` are two of them).
+        source_domain, target_domain: the names of the task's source and target domains. A task speaks of its
+            source and target as ``"A"`` and ``"B"`` (or by the domains' names); :meth:`domain_name` turns either
+            into the recipe's name, which is what the method's ``encode`` is given.
     """
 
     method: Any
@@ -145,6 +149,19 @@ class TaskEnv:
     batch_size: int = 256
     num_workers: int = 0
     log: Callable[[str], None] = print
+    domains: dict[str, Any] = field(default_factory=dict)
+    source_domain: str = "A"
+    target_domain: str = "B"
+
+    def domain_name(self, domain: str) -> str:
+        """The recipe's name of ``domain``: ``"A"`` / ``"B"`` (any case) are the task's source / target; a domain
+        name is itself."""
+        if domain in self.domains or domain in (self.source_domain, self.target_domain):
+            return domain
+        letter = str(domain).upper()
+        if letter in ("A", "B"):
+            return self.source_domain if letter == "A" else self.target_domain
+        return domain
 
     def _size(self, size: Any) -> Any:
         return self.image_size if size is _RECIPE else (None if size == NATIVE else size)
@@ -214,8 +231,8 @@ class TaskEnv:
                 x, targets = chunk if with_targets else (chunk, None)
                 with self.autocast():
                     x = x.to(self.device)
-                    y = self.method.encode(x, domain) if towards is None else \
-                        self.method.encode_towards(x, domain, towards)
+                    y = self.method.encode(x, self.domain_name(domain)) if towards is None else \
+                        self.method.encode_towards(x, self.domain_name(domain), self.domain_name(towards))
                 # Yield outside the autocast block: a generator suspended inside it would leave the consumer's
                 # code running under the run's autocast (its state is per thread, not per frame).
                 y = y.float().cpu()
@@ -242,7 +259,7 @@ class TaskEnv:
         out = []
         for chunk in images.split(self.batch_size):
             with self.autocast():
-                out.append(self.method.encode(chunk.to(self.device), domain).float().cpu())
+                out.append(self.method.encode(chunk.to(self.device), self.domain_name(domain)).float().cpu())
         return torch.cat(out) if out else images[:0]
 
 

@@ -344,7 +344,7 @@ def test_unaligned_pairs_give_non_square_crops():
     b = TensorImages(torch.rand(5, 1, 12, 12), torch.zeros(5, dtype=torch.long))
     pairs = UnalignedPairs(a, b, [16, 24], [18, 30], True, 3, seed=0)
     assert len(pairs) == 5
-    for x_a, x_b in (pairs[i] for i in range(len(pairs))):
+    for x_a, x_b, _ in (pairs[i] for i in range(len(pairs))):
         assert x_a.shape == x_b.shape == (3, 16, 24)
         assert x_a.min() >= -1 and x_a.max() <= 1
     no_load = UnalignedPairs(a, b, (16, 24), None, False, 1, seed=0)[0][0]

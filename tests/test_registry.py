@@ -287,8 +287,8 @@ def test_create_passes_kwargs(monkeypatch):
         registry.create_task("constant")
 
 
-def test_unknown_kind_lists_the_five_kinds():
-    expected = r"^unknown plugin kind 'widgets'; expected one of: datasets, descriptors, heads, losses, methods, tasks$"
+def test_unknown_kind_lists_every_kind():
+    expected = r"^unknown plugin kind 'widgets'; expected one of: datasets, descriptors, heads, losses, methods, tasks, transforms$"
     for call in (
         lambda: registry.list_names("widgets"),
         lambda: registry.load("widgets", "x"),

@@ -6,6 +6,13 @@ attributes, computed the first time a loss reads them. :meth:`Method.produces` l
 loader can check each loss's ``needs`` before training starts, and a forward pass no loss needs is never run.
 
 After training, :meth:`Method.encode` maps images of one domain to the representation the task heads consume.
+
+Domains: a method says how many it takes (:attr:`Method.domain_count`: MDI and CycleGAN exactly two, FDN two or
+more) and knows the recipe's domain names (:attr:`Method.domain_names`, ``("A", "B")`` in the two-domain spelling).
+A training step sees two domains of the recipe, the step's *pair*: ``x_a`` holds images of the first, ``x_b`` of the
+second, and ``Context.domains`` names them. No domain label enters any network. Discriminators belong to the
+method: a method whose losses judge images per domain (CycleGAN, MDI) gives its context a ``discriminators``
+mapping (:class:`TranslationContext`); FDN's discriminators look at codes and belong to no domain.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ from torch import nn
 
 from ..data.transforms import size_hw
 
-__all__ = ["Context", "Method", "Domain", "DOMAINS"]
+__all__ = ["Context", "TranslationContext", "Method", "Domain", "DOMAINS"]
 
 Domain = Literal["A", "B"]
 DOMAINS: tuple[str, str] = ("A", "B")
@@ -32,27 +39,34 @@ class Context:
 
     Attributes:
         method: the method whose nets compute the tensors.
-        x_a: a batch of domain A images, in [-1, 1].
-        x_b: a batch of domain B images, in [-1, 1].
+        x_a: a batch of images of the pair's first domain (domain A of a two-domain recipe), in [-1, 1].
+        x_b: a batch of images of the pair's second domain (domain B), in [-1, 1].
+        domains: the names of the pair's two domains (for logs and sample grids; no net reads them).
     """
 
     method: Any
     x_a: torch.Tensor
     x_b: torch.Tensor
-
-    @property
-    def discriminators(self) -> dict[str, nn.Module]:
-        """``{"A": D_A, "B": D_B}``: the discriminator of each domain."""
-        return {"A": self.method.D_A, "B": self.method.D_B}
+    domains: tuple[str, str] = ("A", "B")
 
     @classmethod
     def tensor_names(cls) -> tuple[str, ...]:
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "method"]
+        names = [f.name for f in dataclasses.fields(cls) if f.name not in ("method", "domains")]
         for klass in reversed(cls.__mro__):
             for name, value in vars(klass).items():
                 if isinstance(value, functools.cached_property) and not name.startswith("_") and name not in names:
                     names.append(name)
         return tuple(names)
+
+
+@dataclass(eq=False)
+class TranslationContext(Context):
+    """The context of a translator between two domains with one image discriminator per domain."""
+
+    @property
+    def discriminators(self) -> dict[str, nn.Module]:
+        """The image discriminator of each domain: ``{"A": ..., "B": ...}``, from the method."""
+        return self.method.image_discriminators()
 
 
 class Method(nn.Module):
@@ -70,11 +84,26 @@ class Method(nn.Module):
     Config: ClassVar[type | None] = None
     Context: ClassVar[type[Context]] = Context
     trainable: ClassVar[bool] = True
+    # How many domains the method takes: (at least, at most); ``None`` for no upper bound.
+    domain_count: ClassVar[tuple[int, int | None]] = (2, 2)
 
     def __init__(self, config: Any = None, channels: int = 3):
         super().__init__()
         self.config = config if config is not None or self.Config is None else self.Config()
         self.channels = channels
+        self.domain_names: tuple[str, ...] = DOMAINS
+
+    def set_domains(self, names: tuple[str, ...] | list[str]) -> None:
+        """The recipe's domain names, in order (the trainer and ``load_method`` call this after building)."""
+        self.domain_names = tuple(names)
+
+    def domain_letter(self, domain: str) -> str:
+        """``"A"`` or ``"B"`` for a two-domain method: the recipe's first or second domain, by its name or by
+        its letter. Raises ``ValueError`` naming the bad value and the accepted ones."""
+        names = tuple(self.domain_names)
+        if domain in names[:2]:
+            return DOMAINS[names.index(domain)]
+        return check_domain(domain, names)
 
     @classmethod
     def produces(cls) -> tuple[str, ...]:
@@ -85,9 +114,9 @@ class Method(nn.Module):
     def check_data(cls, data: Any, config: Any) -> None:
         """Reject image sizes the nets cannot take (raise ``ValueError`` saying why); called at recipe load."""
 
-    def context(self, x_a: torch.Tensor, x_b: torch.Tensor) -> Context:
-        """The lazy context of one training step on a batch of each domain."""
-        return self.Context(self, x_a, x_b)
+    def context(self, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str] = ("A", "B")) -> Context:
+        """The lazy context of one training step on a batch of each domain of the step's pair."""
+        return self.Context(self, x_a, x_b, tuple(domains))
 
     def generator_nets(self) -> dict[str, nn.Module]:
         """The nets the generator optimiser trains (generators, encoders, invariant model)."""
@@ -98,7 +127,8 @@ class Method(nn.Module):
         return {}
 
     def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:  # pragma: no cover - interface
-        """Map images of ``domain`` ("A" or "B"), in [-1, 1], to the representation the tasks consume."""
+        """Map images of ``domain`` (a recipe domain name; "A" / "B" for the task's source / target of a
+        two-domain recipe), in [-1, 1], to the representation the tasks consume."""
         raise NotImplementedError
 
     def encode_towards(self, x: torch.Tensor, domain: str, reference: str) -> torch.Tensor:
@@ -129,9 +159,11 @@ def check_gan_image_size(size: int | tuple[int, int] | list[int], n_layers_d: in
                              f"(at least {smallest}); lower method.n_layers_d or raise data.image_size")
 
 
-def check_domain(domain: str) -> str:
-    """Normalise a domain name, raising ``ValueError`` naming the bad value."""
+def check_domain(domain: str, names: tuple[str, ...] = DOMAINS) -> str:
+    """Normalise a domain letter ("a" -> "A"), raising ``ValueError`` naming the bad value and, where the recipe
+    names its domains otherwise, those names."""
     d = str(domain).upper()
     if d not in DOMAINS:
-        raise ValueError(f"unknown domain {domain!r}; expected 'A' (source) or 'B' (target)")
+        extra = "" if tuple(names[:2]) == DOMAINS else f", or one of the domain names {', '.join(names)}"
+        raise ValueError(f"unknown domain {domain!r}; expected 'A' (source) or 'B' (target){extra}")
     return d

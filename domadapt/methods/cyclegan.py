@@ -17,11 +17,11 @@ import torch
 
 from ..config import bounded
 from ..nets import CheckpointLevel, set_checkpointing, NLayerDiscriminator, ResnetGenerator, init_weights
-from .base import Context, Method, check_domain, check_gan_image_size
+from .base import Method, TranslationContext, check_gan_image_size
 
 
 @dataclass(eq=False)
-class CycleGANContext(Context):
+class CycleGANContext(TranslationContext):
     """Tensors of one CycleGAN step. ``x_ab = G_AB(x_a)``, ``x_aba = G_BA(x_ab)``, ``x_aa = G_BA(x_a)``."""
 
     @functools.cached_property
@@ -89,8 +89,11 @@ class CycleGANMethod(Method):
     def discriminator_nets(self):
         return {"D_A": self.D_A, "D_B": self.D_B}
 
+    def image_discriminators(self):
+        return {"A": self.D_A, "B": self.D_B}
+
     def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:
-        domain = check_domain(domain)
+        domain = self.domain_letter(domain)
         which = self.config.translate
         if which == "both" or (which == "source") == (domain == "A"):
             return self.G_AB(x) if domain == "A" else self.G_BA(x)
@@ -99,7 +102,7 @@ class CycleGANMethod(Method):
     def encode_towards(self, x: torch.Tensor, domain: str, reference: str) -> torch.Tensor:
         """Images of ``domain`` translated into the ``reference`` domain (the reference images themselves stay as
         they are): the paper's CycleGAN baseline for retrieval, queries translated into the map's domain."""
-        domain, reference = check_domain(domain), check_domain(reference)
+        domain, reference = self.domain_letter(domain), self.domain_letter(reference)
         if domain == reference:
             return x
         return self.G_AB(x) if domain == "A" else self.G_BA(x)

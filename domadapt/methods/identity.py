@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import torch
 
-from .base import Method, check_domain
+from .base import Method
 
 
 class IdentityMethod(Method):
     """``encode(x, domain) = x``."""
 
     trainable = False
+    domain_count = (2, None)
 
     def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:
-        check_domain(domain)
+        if domain not in self.domain_names:
+            self.domain_letter(domain)
         return x

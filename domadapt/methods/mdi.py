@@ -23,11 +23,11 @@ import torch
 from ..config import bounded
 from ..nets import (CheckpointLevel, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights,
                     keep_grad_channels_last, set_checkpointing)
-from .base import Context, Method, check_domain, check_gan_image_size
+from .base import Method, TranslationContext, check_gan_image_size
 
 
 @dataclass(eq=False)
-class MDIContext(Context):
+class MDIContext(TranslationContext):
     """Tensors of one MDI step, in the paper's notation (lower case): ``y_a = M(x_a)`` with halfway feature
     ``f_a``; ``x_ab = G_B(y_a)``; ``y_ab, f_ab = M(x_ab)``; ``x_aba = G_A(y_ab)``; identity ``x_aa = G_A(y_a)``."""
 
@@ -158,8 +158,11 @@ class MDIMethod(Method):
     def discriminator_nets(self):
         return {"D_A": self.D_A, "D_B": self.D_B}
 
+    def image_discriminators(self):
+        return {"A": self.D_A, "B": self.D_B}
+
     def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:
-        check_domain(domain)
+        self.domain_letter(domain)
         return self.M(x)[0]
 
     def encoded_channels(self) -> int:

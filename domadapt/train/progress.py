@@ -9,7 +9,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
     TimeRemainingColumn
 
 # The few terms worth a glance on one line; everything is in metrics.jsonl.
-_SHOWN = ("G_total", "D_A", "D_B", "cycle_A", "domain_A", "ssim_disc_A", "triplet_divs_A")
+_SHOWN = ("G_total", "D_A", "D_B", "cycle_A", "domain_A", "ssim_disc_A", "triplet_divs_A", "D_app", "D_place",
+          "reconstruction_all")
 
 
 class TrainProgress:

@@ -3,7 +3,10 @@
 The loop is CycleGAN's: per step, one generator update on the weighted sum of the recipe's constraint losses
 (discriminators frozen), then one discriminator update on their adversarial terms with fakes from the image pool;
 Adam(lr, beta1 0.5); the learning rate is constant for ``epochs - decay_epochs`` epochs, then decays linearly
-(the official ``linear`` policy). The trainer owns devices, precision, data-parallel processes, checkpoints,
+(the official ``linear`` policy). Each group of nets (generator side, discriminators) may have its own Adam settings
+(``train.generator`` / ``train.discriminator``), and ``train.critic_steps`` gives the discriminators that many
+updates per generator update. A loss's own trainable parameters are optimised with the generator side; its frozen
+nets and buffers live on the run's device. The trainer owns devices, precision, data-parallel processes, checkpoints,
 logging and the progress display; the method and its losses own the maths.
 
 Data parallel: under ``torchrun`` (``WORLD_SIZE > 1``) each process trains on its own share of every epoch's pairs,
@@ -13,6 +16,7 @@ only rank 0 writes files.
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import os
@@ -25,6 +29,7 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import DataLoader, Subset
 
+from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, TrainingError
 from ..recipe import Recipe, dump_recipe
@@ -52,9 +57,28 @@ def make_adam(params, lr: float, betas: tuple[float, float], device: torch.devic
 
 
 def build_method(recipe: Recipe) -> nn.Module:
-    """The recipe's method with freshly initialised nets (seeded by the recipe's seed)."""
+    """The recipe's method with freshly initialised nets (seeded by the recipe's seed), told the recipe's domain
+    names."""
     torch.manual_seed(recipe.seed)
-    return recipe.method.cls(recipe.method.config, channels=recipe.data.channels)
+    extra = {}
+    if "image_size" in inspect.signature(recipe.method.cls).parameters:
+        extra["image_size"] = size_hw(recipe.data.image_size)  # nets whose shapes depend on it (FDN's linear toy)
+    method = recipe.method.cls(recipe.method.config, channels=recipe.data.channels, **extra)
+    set_domains = getattr(method, "set_domains", None)
+    if set_domains is not None:
+        set_domains(recipe.domain_names)
+    return method
+
+
+def build_losses(recipe: Recipe, device: torch.device | str) -> list[tuple[str, float, nn.Module]]:
+    """``(name, weight, loss)`` for every loss of the recipe, on ``device`` (a loss may hold buffers or a frozen
+    network: a perceptual loss's backbone)."""
+    return [(spec.name, spec.weight, spec.cls(spec.config).to(device)) for spec in recipe.losses]
+
+
+def trainable_loss_parameters(loss: nn.Module) -> dict[str, nn.Parameter]:
+    """A loss's parameters that are trained (with the generator side); frozen nets are not."""
+    return {n: p for n, p in loss.named_parameters() if p.requires_grad}
 
 
 def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str) -> nn.Module:
@@ -75,11 +99,13 @@ class GeneratorStep(nn.Module):
     def __init__(self, method: nn.Module, losses: list[tuple[str, float, nn.Module]]):
         super().__init__()
         self.nets = nn.ModuleDict(method.generator_nets())
+        # Losses with trainable parameters are submodules too, so DDP reduces their gradients.
+        self.loss_nets = nn.ModuleDict({n: l for n, _, l in losses if trainable_loss_parameters(l)})
         self._method = [method]  # a list, so the method is not registered as a submodule
         self.losses = losses
 
-    def forward(self, x_a: torch.Tensor, x_b: torch.Tensor):
-        ctx = self._method[0].context(x_a, x_b)
+    def forward(self, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str] = ("A", "B")):
+        ctx = self._method[0].context(x_a, x_b, domains)
         total = x_a.new_zeros((), dtype=torch.float32)
         terms: dict[str, torch.Tensor] = {}
         for name, weight, loss in self.losses:
@@ -154,13 +180,14 @@ class Trainer:
 
     def _data(self) -> UnalignedPairs:
         r = self.recipe
-        domain_a = r.source.cls(r.source.config).load("train")
-        domain_b = r.target.cls(r.target.config).load("train")
+        domains = [spec.cls(spec.config).load("train") for spec in r.domains]
         cfg = r.train
         per_step = cfg.batch_size * self.world
         length = cfg.steps_per_epoch * per_step if cfg.steps_per_epoch else None
-        pairs = UnalignedPairs(domain_a, domain_b, r.data.image_size, r.data.load_size, r.data.flip,
-                               r.data.channels, r.seed, length, r.data.interpolation)
+        transforms = [spec.cls(spec.config) for spec in r.augment]
+        pairs = UnalignedPairs(domains[0], domains[1], r.data.image_size, r.data.load_size, r.data.flip,
+                               r.data.channels, r.seed, length, r.data.interpolation, more=domains[2:],
+                               step_size=per_step, transforms=transforms)
         # Whole steps only: every process takes the same number of batches.
         self.steps_per_epoch = max(1, len(pairs) // per_step)
         return pairs
@@ -193,7 +220,7 @@ class Trainer:
         r, cfg = self.recipe, self.recipe.train
         method = place_method(build_method(r), r, self.device)
         # Losses live on the run's device: a loss may hold buffers or a frozen network (a perceptual loss's backbone).
-        losses = [(spec.name, spec.weight, spec.cls(spec.config).to(self.device)) for spec in r.losses]
+        losses = build_losses(r, self.device)
         for i, (_, _, loss) in enumerate(losses):
             for j, pool in enumerate(getattr(loss, "pools", {}).values()):
                 pool.generator.manual_seed(r.seed * 1000 + i * 10 + j + self.rank * 100_003)
@@ -202,11 +229,11 @@ class Trainer:
         if not method.trainable or cfg.epochs == 0:
             return method.eval()
         pairs = self._data()
-        g_params = list(gen_step.parameters())
-        d_params = list(disc_step.parameters())
-        betas = (cfg.beta1, cfg.beta2)
-        opt_g = make_adam(g_params, cfg.lr, betas, self.device)
-        opt_d = make_adam(d_params, cfg.lr, betas, self.device) if d_params and disc_step.losses else None
+        g_params = [p for p in gen_step.parameters() if p.requires_grad]
+        d_params = [p for p in disc_step.parameters() if p.requires_grad]
+        opt_g = make_adam(g_params, device=self.device, **cfg.adam("generator"))
+        opt_d = make_adam(d_params, device=self.device, **cfg.adam("discriminator")) \
+            if d_params and disc_step.losses else None
         sched_g = torch.optim.lr_scheduler.LambdaLR(opt_g, self._lr_factor)
         sched_d = torch.optim.lr_scheduler.LambdaLR(opt_d, self._lr_factor) if opt_d else None
         scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
@@ -228,27 +255,39 @@ class Trainer:
         self._state = (method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
         progress = TrainProgress(total_steps, step, enabled=self.show_progress and writer, console=self.console)
         log_sums: dict[str, float] = {}
+        log_counts: dict[str, int] = {}  # terms are averaged over the steps that computed them
         log_count, t_log = 0, time.perf_counter()
+        names = r.domain_names
         method.train()
         with progress:
             while step < total_steps:
                 epoch, in_epoch = divmod(step, self.steps_per_epoch)
-                for x_a, x_b in self._loader(pairs, epoch, in_epoch):
+                for x_a, x_b, pair in self._loader(pairs, epoch, in_epoch):
                     x_a, x_b = self._to_device(x_a), self._to_device(x_b)
-                    # Generator update, discriminators frozen.
-                    if opt_d:
-                        _set_requires_grad(disc_step, False)
-                    with self.precision.autocast():
-                        total, terms, ctx = run_g(x_a, x_b)
-                    value = float(total.detach())
-                    if not math.isfinite(value):
-                        self._diverged(step, value, terms)
-                    scaler_g.scale(total).backward()
-                    scaler_g.step(opt_g)
-                    scaler_g.update()
-                    # Gradients are dropped as soon as they are spent, not kept until the next backward: they
-                    # would otherwise sit in memory through the other update and the next forward pass.
-                    opt_g.zero_grad(set_to_none=True)
+                    domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
+                    if step % cfg.critic_steps == 0:
+                        # Generator update, discriminators frozen.
+                        if opt_d:
+                            _set_requires_grad(disc_step, False)
+                        with self.precision.autocast():
+                            total, terms, ctx = run_g(x_a, x_b, domains)
+                        value = float(total.detach())
+                        if not math.isfinite(value):
+                            self._diverged(step, value, terms)
+                        scaler_g.scale(total).backward()
+                        scaler_g.step(opt_g)
+                        scaler_g.update()
+                        # Gradients are dropped as soon as they are spent, not kept until the next backward: they
+                        # would otherwise sit in memory through the other update and the next forward pass.
+                        opt_g.zero_grad(set_to_none=True)
+                    else:
+                        # A discriminator-only step: the tensors its losses read, computed without a graph.
+                        total, value, terms = None, None, {}
+                        ctx = method.context(x_a, x_b, domains)
+                        with torch.no_grad(), self.precision.autocast():
+                            for _, _, loss in disc_step.losses:
+                                for tensor in loss.needs_for(loss.config):
+                                    getattr(ctx, tensor)
                     if opt_d:
                         _set_requires_grad(disc_step, True)
                         with self.precision.autocast():
@@ -262,9 +301,11 @@ class Trainer:
                         opt_d.zero_grad(set_to_none=True)
                         terms = {**terms, **d_terms}
                     step += 1
+                    if value is not None:
+                        terms = {**terms, "G_total": value}
                     for k, v in terms.items():
                         log_sums[k] = log_sums.get(k, 0.0) + float(v)
-                    log_sums["G_total"] = log_sums.get("G_total", 0.0) + value
+                        log_counts[k] = log_counts.get(k, 0) + 1
                     log_count += 1
                     if writer and cfg.sample_every and step % cfg.sample_every == 0:
                         self._save_visuals(method, ctx, step)
@@ -273,13 +314,13 @@ class Trainer:
                     if step % cfg.log_every == 0 or step == total_steps:
                         elapsed = time.perf_counter() - t_log
                         record = {"step": step, "epoch": epoch + 1, "lr": opt_g.param_groups[0]["lr"],
-                                  **{k: v / log_count for k, v in log_sums.items()},
+                                  **{k: v / log_counts[k] for k, v in log_sums.items()},
                                   "pairs_per_s": log_count * cfg.batch_size * self.world / max(elapsed, 1e-9)}
                         if writer:
                             with open(self.run_dir / "metrics.jsonl", "a") as fh:
                                 fh.write(json.dumps(record) + "\n")
                         progress.update(step, record)
-                        log_sums, log_count, t_log = {}, 0, time.perf_counter()
+                        log_sums, log_counts, log_count, t_log = {}, {}, 0, time.perf_counter()
                     else:
                         progress.update(step)
                     end_of_epoch = step % self.steps_per_epoch == 0
@@ -329,6 +370,8 @@ class Trainer:
             "scaler_g": scaler_g.state_dict(),
             "scaler_d": scaler_d.state_dict(),
             "losses": {name: loss.extra_state_dict() for name, _, loss in losses},
+            "loss_params": {name: {k: v.detach().cpu() for k, v in trainable_loss_parameters(loss).items()}
+                            for name, _, loss in losses if trainable_loss_parameters(loss)},
             "rng": rng_state(),
         }
         save_checkpoint(self.checkpoint_path, state)
@@ -357,6 +400,14 @@ class Trainer:
         for name, _, loss in losses:
             if state["losses"].get(name):
                 loss.load_extra_state_dict(state["losses"][name])
+            params = trainable_loss_parameters(loss)
+            saved = state.get("loss_params", {}).get(name, {})
+            if set(params) != set(saved):
+                raise CheckpointError(f"{self.checkpoint_path} holds parameters {sorted(saved)} of loss {name!r}, "
+                                      f"which this recipe's loss has as {sorted(params)}")
+            with torch.no_grad():
+                for k, p in params.items():
+                    p.copy_(saved[k])
         set_rng_state(state["rng"])
         return int(state["step"])
 

@@ -1,0 +1,120 @@
+"""FDN's losses (Tang et al.; reference code dawnos/fdn-pr): reconstruction and the two adversarial terms on codes.
+
+* ``reconstruction``: each image of the pair against its decoding from its own two codes; pixel L2 (the conference
+  version; the reference code's ``recon_loss_type: L2``, ``nn.MSELoss``), or L1.
+* ``appearance_compat``: the appearance-compatibility discriminator ``D_app`` sees each place code with its own
+  appearance code (real) and with the appearance code of the image at the same position of the other domain's batch
+  (fake: the appearance codes swapped across the pair's two domains).
+* ``place_domain``: ``D_place`` sees two place codes of one domain (real) and two of different domains (fake). Each
+  batch is split in halves: real pairs are (A first half, A second half) and (B first half, B second half); fake
+  pairs (A first half, B second half) and (B first half, A second half), so each code appears once in each role.
+  ``fakes: reference`` takes the reference code's fakes instead, (A first half, B first half) and (B first half,
+  A second half), in which B's first half appears twice and B's second half never.
+
+Adversarial terms are LSGAN by default (``mode: lsgan``; ``vanilla``: the non-saturating cross-entropy). The
+discriminators minimise ``(L(real, 1) + L(fake, 0)) / 2`` on detached codes; the autoencoder minimises the same with
+the targets flipped, ``(L(fake, 1) + L(real, 0)) / 2``, as the reference code does. Each loss returns one term for
+the pair (``all``), so the recipe's weights are the reference code's (reconstruction 1, appearance 0.003, place
+0.01): its reconstruction term is the mean of the two images' errors, as here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+
+from .adversarial import gan_loss
+from .base import ConstraintLoss
+
+__all__ = ["ReconstructionLoss", "AppearanceCompatLoss", "PlaceDomainLoss"]
+
+
+class ReconstructionLoss(ConstraintLoss):
+    """``(d(x_a, rec_a) + d(x_b, rec_b)) / 2`` with ``d`` the mean squared (``l2``) or absolute (``l1``) error."""
+
+    needs = ("x_a", "x_b", "rec_a", "rec_b")
+
+    @dataclass
+    class Config:
+        kind: Literal["l2", "l1"] = "l2"
+
+    def forward(self, ctx):
+        d = F.mse_loss if self.config.kind == "l2" else F.l1_loss
+        value = 0.5 * (d(ctx.rec_a.float(), ctx.x_a.float()) + d(ctx.rec_b.float(), ctx.x_b.float()))
+        return {"all": value}
+
+
+def _two_sided(real: torch.Tensor, fake: torch.Tensor, mode: str, flipped: bool) -> torch.Tensor:
+    if flipped:
+        return 0.5 * (gan_loss(fake, True, mode) + gan_loss(real, False, mode))
+    return 0.5 * (gan_loss(real, True, mode) + gan_loss(fake, False, mode))
+
+
+def _judge(net, first: list[torch.Tensor], second: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``net`` on the real pairs and on the fake pairs in one call (its layer norm is per sample)."""
+    pred = net(torch.cat(first), torch.cat(second))
+    return pred.split(pred.shape[0] // 2)
+
+
+class AppearanceCompatLoss(ConstraintLoss):
+    """Place codes with their own appearance codes (real) or with the other domain's (fake), judged by ``D_app``."""
+
+    needs = ("p_a", "p_b", "a_a", "a_b")
+    uses_discriminators = True
+
+    @dataclass
+    class Config:
+        mode: Literal["lsgan", "vanilla"] = "lsgan"
+
+    def _preds(self, ctx, detach: bool):
+        p_a, p_b, a_a, a_b = ctx.p_a, ctx.p_b, ctx.a_a, ctx.a_b
+        if detach:
+            p_a, p_b, a_a, a_b = p_a.detach(), p_b.detach(), a_a.detach(), a_b.detach()
+        place = torch.cat([p_a, p_b])
+        return _judge(ctx.method.D_app, [place, place], [torch.cat([a_a, a_b]), torch.cat([a_b, a_a])])
+
+    def forward(self, ctx):
+        real, fake = self._preds(ctx, detach=False)
+        return {"all": _two_sided(real, fake, self.config.mode, flipped=True)}
+
+    def discriminator_loss(self, ctx):
+        real, fake = self._preds(ctx, detach=True)
+        return {"D_app": _two_sided(real, fake, self.config.mode, flipped=False)}
+
+
+class PlaceDomainLoss(ConstraintLoss):
+    """Two place codes of one domain (real) or of two domains (fake), judged by ``D_place``; the batch size must be
+    even (each batch is split in halves)."""
+
+    needs = ("p_a", "p_b")
+    uses_discriminators = True
+
+    @dataclass
+    class Config:
+        mode: Literal["lsgan", "vanilla"] = "lsgan"
+        fakes: Literal["paper", "reference"] = "paper"
+
+    @staticmethod
+    def check_train(train) -> None:
+        """Called when the recipe is loaded: the halves need an even batch of at least 2."""
+        if train.batch_size < 2 or train.batch_size % 2:
+            raise ValueError(f"place_domain splits each batch in halves, so train.batch_size must be even and at "
+                             f"least 2; got {train.batch_size}")
+
+    def _preds(self, ctx, detach: bool):
+        p_a, p_b = (ctx.p_a.detach(), ctx.p_b.detach()) if detach else (ctx.p_a, ctx.p_b)
+        n = p_a.shape[0] // 2
+        a1, a2, b1, b2 = p_a[:n], p_a[n:2 * n], p_b[:n], p_b[n:2 * n]
+        fake_second = [b2, a2] if self.config.fakes == "paper" else [b1, a2]
+        return _judge(ctx.method.D_place, [a1, b1, a1, b1], [a2, b2, *fake_second])
+
+    def forward(self, ctx):
+        real, fake = self._preds(ctx, detach=False)
+        return {"all": _two_sided(real, fake, self.config.mode, flipped=True)}
+
+    def discriminator_loss(self, ctx):
+        real, fake = self._preds(ctx, detach=True)
+        return {"D_place": _two_sided(real, fake, self.config.mode, flipped=False)}
