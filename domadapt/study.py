@@ -28,7 +28,7 @@ import yaml
 
 from .api import _diff, _write_json, fit
 from .config import bounded, build
-from .errors import DomadaptError, RecipeError, RunDirError
+from .errors import DomadaptError, PluginError, RecipeError, RunDirError
 from .recipe import Recipe, apply_overrides, dump_recipe, parse_recipe, read_recipe_file
 from .tasks import PROTOCOL_TITLES
 
@@ -212,8 +212,13 @@ def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:
         saved = read_recipe_file(saved_path)
     except RecipeError as exc:
         return "conflict", str(exc)
-    # Compared as plain YAML data, so a saved recipe naming a plugin that is no longer installed still compares.
-    changed = _diff(saved, yaml.safe_load(dump_recipe(recipe)))
+    # Compared with every default filled in, so a recipe saved before an option existed (at its default) is the
+    # same recipe; as plain YAML data where the saved one no longer parses (a plugin that is not installed).
+    try:
+        saved = parse_recipe(saved, source=str(saved_path)).to_dict()
+    except (RecipeError, PluginError):
+        pass
+    changed = _diff(yaml.safe_load(yaml.safe_dump(saved, sort_keys=False)), yaml.safe_load(dump_recipe(recipe)))
     if changed:
         return "conflict", f"{run_dir} was run with another recipe; it differs at {', '.join(changed)}"
     if (run_dir / "metrics.json").is_file():

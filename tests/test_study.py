@@ -177,6 +177,12 @@ def test_an_interrupted_run_is_resumed_and_a_changed_recipe_is_refused(tmp_path)
     stamp = ckpt.stat().st_mtime_ns
     assert [r.status for r in run_study(study, out, show_progress=False).runs] == ["done"]
     assert ckpt.stat().st_mtime_ns == stamp
+    # A run saved before an option existed, at that option's default, is the same recipe: still done.
+    saved_path = run.run_dir / "recipe.yaml"
+    saved = yaml.safe_load(saved_path.read_text())
+    del saved["train"]["critic_steps"], saved["train"]["discriminator"]
+    saved_path.write_text(yaml.safe_dump(saved, sort_keys=False))
+    assert [r.status for r in run_study(study, out, show_progress=False).runs] == ["done"]
     # The same run directory for another recipe: refused before anything runs, naming the key; --force replaces.
     changed = _study(tmp_path, dict(body, variants={"mdi": {"set": ["losses.cycle.weight=3"]}}))
     with pytest.raises(RunDirError) as info:
