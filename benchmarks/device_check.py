@@ -143,12 +143,42 @@ def check_ddp(device: torch.device, work: Path) -> None:
                       f"{time.perf_counter() - t0:.1f} s{tail}")
 
 
+def _tiny_fdn(device: torch.device, precision: str, channels_last: bool) -> dict:
+    shapes = {"name": "synthetic_shapes", "size": 128, "count": 4}
+    return {"name": "fdn_check", "seed": 0,
+            "data": {"domains": {f"d{i}": {**shapes, "domain": "AB"[i % 2], "seed": i} for i in range(3)},
+                     "image_size": 128, "channels": 3, "augment": [{"name": "flip"}, {"name": "perspective"}]},
+            "method": {"name": "fdn", "base": 8, "place_channels": 8, "appearance_dim": 4},
+            "losses": {"reconstruction": {"weight": 1.0}, "appearance_compat": {"weight": 0.003},
+                       "place_domain": {"weight": 0.01}},
+            "train": {"epochs": 1, "decay_epochs": 0, "batch_size": 2, "steps_per_epoch": 2, "device": device.type,
+                      "precision": precision, "channels_last": channels_last, "log_every": 1, "sample_every": 0,
+                      "beta1": 0.9, "weight_decay": 1e-5, "discriminator": {"lr": 1e-4}}}
+
+
+def check_fdn(device: torch.device, work: Path) -> None:
+    """FDN over three domains: the fast path's first step against fp32 channels-first, and its checkpoint."""
+    ref, _ = _first_step(_tiny_fdn(device, "fp32", False), work / "fdn_fp32")
+    run = work / "fdn_fast"
+    got, seconds = _first_step(_tiny_fdn(device, "auto", True), run)
+    keys = ("reconstruction_all", "appearance_compat_all", "place_domain_all", "D_app", "D_place")
+    bad = [f"{k} {got[k]:.5f} vs {ref[k]:.5f}" for k in keys if abs(got[k] - ref[k]) > 0.05 * abs(ref[k]) + 0.02]
+    ckpt = (run / "checkpoints" / "last.pt").exists()
+    report("fdn", not bad and ckpt, f"3 domains, precision auto + channels_last, first step vs fp32 within 5 % + "
+                                    f"0.02: {'all within' if not bad else '; '.join(bad)}; checkpoint written: "
+                                    f"{ckpt}; {seconds:.1f} s")
+
+
 def run_benchmark(device: torch.device, sizes: list[str]) -> None:
     cmd = [sys.executable, str(ROOT / "benchmarks" / "train_step.py"), "--device", device.type, "--sizes", *sizes,
            "--modes", "released", "fast"]
     print("$", " ".join(cmd[1:]), flush=True)
     proc = subprocess.run(cmd, text=True, timeout=540)
     report("benchmark", proc.returncode == 0, f"train_step.py exit {proc.returncode}")
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "fdn.py"), "--device", device.type, "--steps", "5"]
+    print("$", " ".join(cmd[1:]), flush=True)
+    proc = subprocess.run(cmd, text=True, timeout=300)
+    report("benchmark:fdn", proc.returncode == 0, f"fdn.py exit {proc.returncode}")
 
 
 def main() -> int:
@@ -166,7 +196,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="domadapt_device_check_") as tmp:
         work = Path(tmp)
         checks = {"norm": lambda: check_norm(device), "precision": lambda: check_precisions(device, work),
-                  "ddp": lambda: check_ddp(device, work)}
+                  "ddp": lambda: check_ddp(device, work), "fdn": lambda: check_fdn(device, work)}
         for check_name, check in checks.items():
             try:
                 check()

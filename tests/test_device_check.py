@@ -35,3 +35,10 @@ def test_precision_check_runs_the_trainer_and_compares_the_first_step(device_che
     assert names == ["precision:fp32", "precision:bf16"]
     assert all(ok for _, ok, _ in device_check.RESULTS), device_check.RESULTS
     assert (tmp_path / "bf16_channels_last" / "checkpoints" / "last.pt").exists()
+
+
+def test_fdn_check_trains_three_domains_on_the_fast_path_and_compares_the_first_step(device_check, tmp_path):
+    device_check.check_fdn(torch.device("cpu"), tmp_path)
+    assert [name for name, _, _ in device_check.RESULTS] == ["fdn"]
+    assert device_check.RESULTS[0][1], device_check.RESULTS
+    assert (tmp_path / "fdn_fast" / "checkpoints" / "last.pt").exists()
