@@ -22,7 +22,7 @@ from domadapt.recipe import parse_recipe
 from domadapt.tasks import TaskEnv
 from domadapt.testing import tiny_recipe_data
 from domadapt.train.checkpoint import load_checkpoint
-from domadapt.train.trainer import Trainer
+from domadapt.train.trainer import Trainer, build_method
 
 
 def shapes(domain: str = "A", count: int = 6, size: int = 128) -> dict:
@@ -366,3 +366,46 @@ def test_a_perceptual_loss_without_its_pretrained_weights_stops_the_recipe_at_it
     assert err.value.path == "losses.rec_feat" and "resnet18" in str(err.value)
     data["losses"]["rec_feat"]["pretrained"] = False
     assert parse_recipe(data).losses[-1].use == "perceptual"
+
+
+def _linear_fdn(batch: int) -> dict:
+    domains = {f"d{i}": {"name": "synthetic_shapes", "domain": "AB"[i % 2], "size": 8, "count": 8, "seed": i}
+               for i in range(3)}
+    return {"name": "fdn_ddp", "seed": 1,
+            "data": {"domains": domains, "image_size": 8, "channels": 1, "flip": False},
+            "method": {"name": "fdn", "arch": "linear", "place_channels": 5, "appearance_dim": 3},
+            "losses": {"reconstruction": {"weight": 1.0}, "appearance_compat": {"weight": 0.1}},
+            "train": {"epochs": 1, "decay_epochs": 0, "batch_size": batch, "device": "cpu", "lr": 1e-3,
+                      "checkpoint_every": 100, "sample_every": 0, "log_every": 1}}
+
+
+def test_two_process_ddp_fdn_over_three_domains_matches_one_process(tmp_path):
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    import yaml
+
+    _, single = fit(tmp_path, "single", _linear_fdn(2))
+    recipe_file = tmp_path / "ddp.yaml"
+    recipe_file.write_text(yaml.safe_dump(_linear_fdn(1)))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
+           f"--master_port={port}", "-m", "domadapt", "fit", str(recipe_file), "--out", str(tmp_path / "ddp"),
+           "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    a = load_checkpoint(single / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "ddp" / "checkpoints" / "last.pt")
+    assert a["steps_per_epoch"] == b["steps_per_epoch"] == 4
+    # Both processes of a step take their images from the step's pair, so the global batch is the one-process
+    # batch; Adam bounds each weight's move by about lr a step, hence the tolerance (as for MDI's DDP test).
+    worst = max(float((v - b["method"][k]).abs().max()) for k, v in a["method"].items())
+    moved = max(float((v - b["method"][k]).abs().max()) for k, v in
+                build_method(parse_recipe(_linear_fdn(2))).state_dict().items())
+    assert worst <= 1e-4 * moved + 1e-6, (worst, moved)
+    assert "D_place" not in (tmp_path / "ddp" / "metrics.jsonl").read_text()  # D_place unused: DDP copes

@@ -244,9 +244,12 @@ class Trainer:
         run_g, run_d = gen_step, disc_step
         if self.world > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
-            run_g = nn.parallel.DistributedDataParallel(gen_step, device_ids=ids, broadcast_buffers=False)
+            # A recipe's losses may leave a net out (FDN without place_domain never runs D_place; MDI with only
+            # domain + triplet_divs never runs a generator): DDP then has to look for the unused parameters.
+            ddp = dict(device_ids=ids, broadcast_buffers=False, find_unused_parameters=True)
+            run_g = nn.parallel.DistributedDataParallel(gen_step, **ddp)
             if opt_d:
-                run_d = nn.parallel.DistributedDataParallel(disc_step, device_ids=ids, broadcast_buffers=False)
+                run_d = nn.parallel.DistributedDataParallel(disc_step, **ddp)
         total_steps = cfg.epochs * self.steps_per_epoch
         writer = self.rank == 0
         if writer:
