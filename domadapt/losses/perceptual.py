@@ -25,7 +25,6 @@ level's map. It is one term for the pair (key ``"all"``), as FDN's pixel reconst
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,47 +34,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import RecipeError
+from ..nets.pretrained import find_pretrained_weights
 from .base import ConstraintLoss
 
-__all__ = ["PerceptualLoss", "cached_pretrained_weights"]
+__all__ = ["PerceptualLoss"]
 
 # The recipe key of this loss: a recipe's loss key is its plugin name.
 _KEY = "losses.perceptual"
-
-
-def cached_pretrained_weights(backbone: str) -> tuple[Path | None, list[str]]:
-    """The locally cached file of ``backbone``'s published timm weights, without any network access.
-
-    Looks in the Hugging Face hub cache (``try_to_load_from_cache`` reads the cache folder only) and in torch hub's
-    ``checkpoints`` folder, where timm's older URL downloads go.
-
-    Returns:
-        the file or ``None``, and the places looked in (for messages).
-    """
-    import timm
-
-    looked: list[str] = []
-    try:
-        cfg = timm.models.get_pretrained_cfg(backbone)
-    except (RuntimeError, KeyError, ValueError):
-        cfg = None
-    if cfg is None:
-        return None, looked
-    if cfg.hf_hub_id:
-        from huggingface_hub import constants, try_to_load_from_cache
-
-        names = [cfg.hf_hub_filename] if cfg.hf_hub_filename else ["model.safetensors", "pytorch_model.bin"]
-        looked.append(f"{constants.HF_HUB_CACHE}/models--{cfg.hf_hub_id.replace('/', '--')} ({', '.join(names)})")
-        for name in names:
-            found = try_to_load_from_cache(cfg.hf_hub_id, name, cache_dir=constants.HF_HUB_CACHE)
-            if isinstance(found, str) and os.path.isfile(found):
-                return Path(found), looked
-    if cfg.url:
-        path = Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(cfg.url)
-        looked.append(str(path))
-        if path.is_file():
-            return path, looked
-    return None, looked
 
 
 def _first_line(exc: BaseException) -> str:
@@ -180,7 +145,7 @@ class PerceptualLoss(ConstraintLoss):
             return path
         if not cfg.pretrained:
             return None
-        found, looked = cached_pretrained_weights(cfg.backbone)
+        found, looked = find_pretrained_weights(cfg.backbone)
         if found is None:
             where = "; ".join(looked) if looked else "nowhere (timm publishes no weights for it)"
             raise RecipeError(

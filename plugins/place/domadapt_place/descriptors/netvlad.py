@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -34,6 +33,7 @@ from torch import nn
 
 from domadapt.config import bounded
 from domadapt.errors import DataError, RecipeError
+from domadapt.nets.pretrained import find_pretrained_weights
 from domadapt.train.precision import skip_unusable_triton
 
 from .base import Descriptor, DescriptorEnv, ImageStream, l2_normalise
@@ -199,38 +199,6 @@ def prepare_images(batch: torch.Tensor, image_size: int | None) -> torch.Tensor:
     mean = torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1)
     return ((x - mean) / std).contiguous()
-
-
-def find_pretrained_weights(backbone: str) -> tuple[Path | None, list[str]]:
-    """Look for ``backbone``'s published timm weights in the local caches only (never the network).
-
-    Returns:
-        the cached file or ``None``, and the places looked in (for the messages).
-    """
-    import timm
-
-    looked: list[str] = []
-    cfg = timm.models.get_pretrained_cfg(backbone)
-    if cfg is None:
-        return None, looked
-    if cfg.hf_hub_id:
-        try:
-            from huggingface_hub import constants, try_to_load_from_cache
-        except ImportError:  # pragma: no cover - timm depends on huggingface_hub
-            pass
-        else:
-            names = [cfg.hf_hub_filename] if cfg.hf_hub_filename else ["model.safetensors", "pytorch_model.bin"]
-            for name in names:
-                looked.append(f"{constants.HF_HUB_CACHE}/models--{cfg.hf_hub_id.replace('/', '--')} ({name})")
-                found = try_to_load_from_cache(cfg.hf_hub_id, name)
-                if isinstance(found, str) and os.path.isfile(found):
-                    return Path(found), looked
-    if cfg.url:
-        path = Path(torch.hub.get_dir()) / "checkpoints" / os.path.basename(cfg.url)
-        looked.append(str(path))
-        if path.is_file():
-            return path, looked
-    return None, looked
 
 
 class _Trunk(nn.Module):
