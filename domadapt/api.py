@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import os
 import shutil
@@ -109,8 +110,13 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
 def check_task_data(recipe: Recipe) -> None:
     """The recipe's task checks the data it will need (``Task.check_data``), before anything is trained or
     written."""
-    recipe.task.cls(recipe.task.config).check_data(recipe.source.cls(recipe.source.config),
-                                                   recipe.target.cls(recipe.target.config))
+    task = recipe.task.cls(recipe.task.config)
+    source, target = recipe.source.cls(recipe.source.config), recipe.target.cls(recipe.target.config)
+    if "domains" in inspect.signature(task.check_data).parameters:
+        # A task that reads more than the source and target (pairs of a many-domain recipe) checks them too.
+        task.check_data(source, target, domains={spec.domain: spec.cls(spec.config) for spec in recipe.domains})
+    else:
+        task.check_data(source, target)
 
 
 def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None, precision: Any = None,

@@ -132,7 +132,7 @@ def variant_overrides(overrides: list[str] | dict[str, Any]) -> list[str]:
         return list(overrides)
     out = []
     for key, value in overrides.items():
-        text = yaml.safe_dump(value, default_flow_style=True, width=math.inf)
+        text = yaml.safe_dump(value, default_flow_style=True, width=math.inf, sort_keys=False)  # domain order
         out.append(f"{key}={text.removesuffix(chr(10) + '...' + chr(10)).strip()}")  # a scalar ends with "..."
     return out
 

@@ -331,7 +331,9 @@ class Task:
 
     def check_data(self, source: Any, target: Any) -> None:
         """Check the data the task will need before any training starts (``fit`` calls it before it makes the
-        run directory), raising ``DataError`` with one line naming the bad file. Default: nothing."""
+        run directory), raising ``DataError`` with one line naming the bad file. Default: nothing. A task that
+        uses more of the recipe's domains than its source and target may take a keyword ``domains`` (name ->
+        data source) too, and ``fit`` passes it."""
 
     def run(self, env: TaskEnv) -> TaskResult:  # pragma: no cover - interface
         raise NotImplementedError

@@ -1,7 +1,8 @@
 # The MDI paper's Table I on the embedded synthetic multispectral route (a stand-in, not KAIST): retrieval-based
 # place recognition, RGB reference map / thermal-like queries and the reverse (both directions in every run).
 # Rows: DSIFT + BoW and DenseVLAD on raw images, NetVLAD trained on the reference pass, CycleGAN (queries
-# translated into the reference domain, DenseVLAD), MDI invariant images (DenseVLAD).
+# translated into the reference domain, DenseVLAD), MDI invariant images (DenseVLAD), FDN's place code (its own
+# descriptor, at 128 x 128).
 # Sized for a 2-core CPU; every setting was fixed before the query pass was scored.
 # Run: domadapt study recipes/studies/place_table1.yaml
 name: place_table1
@@ -27,6 +28,26 @@ variants:
   mdi:
     label: "MDI + DenseVLAD"
     set: {task.protocols: [adapted]}
+  fdn:
+    # FDN (Tang et al., ICRA 2020) with its own descriptor: the place code (64 x 8 x 8) flattened and
+    # L2-normalised, cosine retrieval. Its place recognition nets need multiples of 128, so images are resized to
+    # 128 x 128 (as the reference code does), trained and encoded there (task.encode_size 128); FDN's
+    # augmentation (flip + four-corner perspective), losses (1 / 0.003 / 0.01, LSGAN) and Adam (0.9, 0.999,
+    # weight decay 1e-5, no schedule); base width 16, lr 2e-4, batch 8 and 3 epochs of the train traversal (150
+    # steps) as recipes/place_fdn_embedded.yaml, sized for the same 2-core CPU.
+    label: "FDN place code"
+    set:
+      data.image_size: 128
+      data.load_size: 128
+      data.augment: [{name: flip}, {name: perspective, scale: 0.25}]
+      method: {name: fdn, arch: pr, base: 16, place_channels: 64, appearance_dim: 8}
+      losses: {reconstruction: {weight: 1.0, kind: l2}, appearance_compat: {weight: 0.003, mode: lsgan},
+               place_domain: {weight: 0.01, mode: lsgan}}
+      train: {epochs: 3, decay_epochs: 0, batch_size: 8, lr: 2.0e-4, beta1: 0.9, beta2: 0.999, weight_decay: 1.0e-5,
+              device: auto, precision: fp32, checkpoint_every: 200, sample_every: 200, log_every: 25}
+      task.protocols: [adapted]
+      task.descriptor: {name: feature}
+      task.encode_size: 128
 table:
   protocols: [raw_ab, adapted_ab, raw_ba, adapted_ba]
   metrics: [top1@1m, top1@3m, top1@5m, top1@10m, top5@5m, top5@10m, R@1]

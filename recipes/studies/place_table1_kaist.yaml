@@ -1,7 +1,8 @@
 # The MDI paper's Table I on the KAIST multispectral passes with the paper's settings (recipes/place_kaist.yaml:
 # 128 x 128, DenseVLAD K = 1,024, 200 epochs, the official nets): RGB 9 AM reference / thermal 5 AM queries and the
 # reverse. Rows: DSIFT + BoW and DenseVLAD on raw images, NetVLAD trained on the reference pass, CycleGAN (queries
-# translated into the reference domain), MDI invariant images. Needs the prepared KAIST CSVs (docs/place_data.md).
+# translated into the reference domain), MDI invariant images, FDN's place code. Needs the prepared KAIST CSVs
+# (docs/place_data.md).
 # Run: domadapt study recipes/studies/place_table1_kaist.yaml
 name: place_table1_kaist
 recipe: ../place_kaist.yaml
@@ -26,6 +27,24 @@ variants:
   mdi:
     label: "MDI + DenseVLAD"
     set: {task.protocols: [adapted]}
+  fdn:
+    # FDN (Tang et al., ICRA 2020) with the reference code's settings (config/pr_nordland_4seasons.yaml): the
+    # place code (64 x 8 x 8) flattened and L2-normalised as the descriptor, 128 x 128 images (resized, no crop),
+    # flip + four-corner perspective, losses 1 / 0.003 / 0.01 (LSGAN), Adam (0.9, 0.999), weight decay 1e-5,
+    # lr 3e-6 (autoencoder) / 1e-5 (discriminators), batch 16, no schedule, 200 epochs.
+    label: "FDN place code"
+    set:
+      data.load_size: 128
+      data.augment: [{name: flip}, {name: perspective, scale: 0.25}]
+      method: {name: fdn, arch: pr, base: 64, place_channels: 64, appearance_dim: 8}
+      losses: {reconstruction: {weight: 1.0, kind: l2}, appearance_compat: {weight: 0.003, mode: lsgan},
+               place_domain: {weight: 0.01, mode: lsgan}}
+      train: {epochs: 200, decay_epochs: 0, batch_size: 16, lr: 3.0e-6, beta1: 0.9, beta2: 0.999,
+              weight_decay: 1.0e-5, generator: {lr: 3.0e-6}, discriminator: {lr: 1.0e-5}, device: auto,
+              precision: fp32, checkpoint_every: 2000, sample_every: 2000, log_every: 100}
+      task.protocols: [adapted]
+      task.descriptor: {name: feature}
+      task.encode_size: 128
 table:
   protocols: [raw_ab, adapted_ab, raw_ba, adapted_ba]
   metrics: [top1@1m, top1@3m, top1@5m, top1@10m, top5@5m, top5@10m, R@1]

@@ -15,7 +15,10 @@ Layouts:
 
 * ``vpr_folder``: the layout of Pittsburgh / Tokyo 24/7 style VPR benchmarks, ``<root>/<split_dir>/database/``
   and ``<root>/<split_dir>/queries/``, positions in the file names: fields split by ``@``, field 1 the UTM
-  easting and field 2 the northing in metres (``@0585358.98@4477339.78@...@.jpg``).
+  easting and field 2 the northing in metres (``@0585358.98@4477339.78@...@.jpg``). With ``layout: frames``,
+  frame-aligned sequences (Partitioned Nordland's seasons, Alderley's day and night passes):
+  ``<root>/<split_dir>/<pass_name>/`` of frame-numbered files, the frame the number in each name and the
+  position ``(frame * frame_spacing, 0)``.
 * ``csv_poses``: a CSV per pass, ``<root>/<csv>`` with the header ``filename,x,y`` (metres, any planar frame;
   an optional ``frame`` column), file names relative to ``root`` or to ``images_dir``.
 * ``kaist_multispectral``: the KAIST multispectral sequences as the MDI paper used them (Han et al., ICRA 2020,
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import warnings
 from collections import Counter
 from dataclasses import dataclass, field
@@ -47,9 +51,12 @@ from domadapt.data.imageio import DepthNorm, ImageHeader, image_header, read_ima
 from domadapt.errors import DataError
 
 __all__ = ["PlaceImages", "VPRFolderSource", "CSVPosesSource", "KAISTSource", "parse_vpr_name",
-           "load_vpr_pass", "load_csv_pass", "check_pass_headers", "VPR_PATTERN", "KAIST_COUNTS"]
+           "parse_frame_name", "load_vpr_pass", "load_frame_pass", "load_csv_pass", "check_pass_headers",
+           "VPR_PATTERN", "FRAME_PATTERN", "KAIST_COUNTS"]
 
 VPR_PATTERN = "<anything>@<east m>@<north m>@<anything>.<ext> (e.g. @0585358.98@4477339.78@.jpg)"
+FRAME_PATTERN = "<anything><frame number>.<ext> (e.g. 00001.png, 1.png, Image00001.jpg)"
+_FRAME_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 CSV_COLUMNS = ("filename", "x", "y")
 
 # The passes of the MDI paper's KAIST experiment (Han et al., ICRA 2020, Sec. V-A) and their image counts.
@@ -201,12 +208,64 @@ def load_vpr_pass(folder: Path, depth: DepthNorm | None, what: str, hint: str, c
                        description)
 
 
+def parse_frame_name(name: str) -> int | None:
+    """The frame number of a frame-numbered file: the last run of digits in its name without the extension
+    (``00042.png`` -> 42, ``Image00042.jpg`` -> 42), or ``None`` when it has none."""
+    m = _FRAME_NUMBER.search(Path(name).stem)
+    return int(m.group(1)) if m else None
+
+
+def load_frame_pass(folder: Path, depth: DepthNorm | None, what: str, hint: str, spacing: float = 1.0,
+                    channels: int | None = None, uniform_size: bool = True, description: str = "") -> PlaceImages:
+    """One folder of frame-numbered images (a frame-aligned sequence: Partitioned Nordland, Alderley) as
+    :class:`PlaceImages`, in frame order.
+
+    The frame of an image is the number in its file name (:func:`parse_frame_name`), its position
+    ``(frame * spacing, 0)``: the passes of such a dataset are frame-aligned (frame ``i`` of every pass is the same
+    place), so distances along the route are counted in frames (times ``spacing``).
+
+    Raises:
+        DataError: when the folder is missing or empty, a name holds no number, two files share a frame, or the
+            files differ in size, channels or bit depth.
+    """
+    if not folder.is_dir():
+        raise DataError(f"pass folder {folder} does not exist; put the {what} there as frame-numbered files "
+                        f"({FRAME_PATTERN}; docs/place_data.md), or {hint}")
+    paths = list_images(folder)
+    if not paths:
+        raise DataError(f"no images ({', '.join(IMAGE_EXTENSIONS)}) under {folder}; put the {what} there "
+                        f"(frame-numbered files, {FRAME_PATTERN}) or {hint}")
+    frames: dict[int, Path] = {}
+    for path in paths:
+        frame = parse_frame_name(path.name)
+        if frame is None:
+            raise DataError(f"{path}: no frame number in the file name {path.name!r}; expected {FRAME_PATTERN}")
+        if frame in frames:
+            raise DataError(f"{path} and {frames[frame]} both hold frame {frame}; a pass holds each frame once")
+        frames[frame] = path
+    order = sorted(frames)
+    paths = [frames[f] for f in order]
+    names = [p.relative_to(folder).as_posix() for p in paths]
+    positions = np.stack([np.asarray(order, dtype=np.float64) * spacing, np.zeros(len(order))], axis=1)
+    header = check_pass_headers(paths, str(folder), channels, uniform_size)
+    return PlaceImages(folder, paths, positions, np.asarray(order, dtype=np.int64), names, depth, header,
+                       description)
+
+
 class VPRFolderSource(DataSource):
-    """One pass (``database`` or ``queries``) of a VPR benchmark in its published folder layout.
+    """One pass (``database`` or ``queries``) of a VPR benchmark in its published folder layout, or one pass of a
+    frame-aligned sequence (``layout: frames``).
 
     ``<root>/<train_dir>/<pass_name>/`` is the train split, ``<root>/<test_dir>/<pass_name>/`` the test split
-    (a null ``train_dir`` / ``test_dir`` is the root itself); positions come from the file names, fields split by
-    ``@``: field 1 east, field 2 north, in metres (Pittsburgh 250k, Tokyo 24/7).
+    (a null ``train_dir`` / ``test_dir`` is the root itself). Layouts:
+
+    * ``vpr`` (default): positions come from the file names, fields split by ``@``: field 1 east, field 2 north,
+      in metres (Pittsburgh 250k, Tokyo 24/7); ``pass_name`` is ``database`` or ``queries``.
+    * ``frames``: frame-numbered files (Partitioned Nordland: ``Dataset_images/test/spring_images_test/``;
+      Alderley: ``Partitioned_Alderley/test/FRAMESA/``). ``pass_name`` is the pass folder's name, ``{split}``
+      in it replaced by the split (``spring_images_{split}``); an item's ``frame`` is the number in its file
+      name and its position ``(frame * frame_spacing, 0)``, so metre thresholds count frames (times
+      ``frame_spacing``). Use it with the task's ``frames_aligned: true``.
     """
 
     @dataclass
@@ -215,7 +274,8 @@ class VPRFolderSource(DataSource):
 
         Attributes:
             root: the dataset folder (``~`` is expanded).
-            pass_name: which pass this domain is: ``database`` (the reference map) or ``queries``.
+            pass_name: which pass this domain is: ``database`` (the reference map) or ``queries``; with
+                ``layout: frames`` the pass folder's name, ``{split}`` standing for ``train`` / ``test``.
             train_dir: the train split's folder under ``root``; null: ``root`` itself.
             test_dir: the test split's folder under ``root``; null: ``root`` itself.
             depth: how images of more than 8 bits per sample are brought to [0, 1].
@@ -223,33 +283,60 @@ class VPRFolderSource(DataSource):
                 whole pass shares.
             uniform_size: require one image size across the pass; false accepts mixed sizes (the recipe must
                 then resize).
+            layout: ``vpr`` (null: positions in the names) or ``frames`` (frame-numbered files).
+            frame_spacing: ``layout: frames`` only: the position units per frame (null: 1, positions in frames).
+            label: the pass's name in tables; null: ``pass_name`` (without ``_{split}``).
         """
 
         root: str = "."
-        pass_name: Literal["database", "queries"] = "database"
+        pass_name: str = "database"
         train_dir: str | None = "train"
         test_dir: str | None = "test"
         depth: DepthNorm = field(default_factory=DepthNorm)
         channels: int | None = bounded(None, min=1, max=4)
         uniform_size: bool = True
+        layout: Literal["vpr", "frames"] | None = None
+        frame_spacing: float | None = bounded(None, min=0.0, min_exclusive=True)
+        label: str | None = None
 
-    description = "a VPR benchmark pass from a local folder (positions in the file names, @east@north@)"
+        def check(self) -> None:
+            if self.layout != "frames":
+                if self.pass_name not in ("database", "queries"):
+                    raise ValueError(f"pass_name {self.pass_name!r} is not accepted; expected 'database' or "
+                                     f"'queries' (layout: frames takes the name of any pass folder)")
+                if self.frame_spacing is not None:
+                    raise ValueError("frame_spacing is for layout: frames (positions in the file names need none)")
+            elif not self.pass_name or "/" in self.pass_name.replace("{split}", ""):
+                raise ValueError(f"pass_name {self.pass_name!r}: expected the name of one folder (e.g. "
+                                 f"spring_images_{{split}} or FRAMESA)")
+
+    description = ("a VPR benchmark pass from a local folder (positions in the file names, @east@north@), or a "
+                   "frame-aligned pass of frame-numbered files (layout: frames; Nordland, Alderley)")
 
     @property
     def short_name(self) -> str:
         """The pass's name in tables."""
-        return self.config.pass_name
+        c = self.config
+        if c.label:
+            return c.label
+        return c.pass_name.replace("_{split}", "").replace("{split}", "") or c.pass_name
 
     def pass_folder(self, split: str) -> Path:
         """The folder of this source's pass in ``split``."""
         sub = self.config.train_dir if split == "train" else self.config.test_dir
         root = Path(self.config.root).expanduser()
-        return (root / sub if sub else root) / self.config.pass_name
+        return (root / sub if sub else root) / self.config.pass_name.replace("{split}", split)
 
     def load(self, split: str) -> PlaceImages:
         check_split(split, "the vpr_folder source")
         c = self.config
         folder = self.pass_folder(split)
+        if c.layout == "frames":
+            return load_frame_pass(folder, c.depth, f"{split} images of pass {self.short_name!r}",
+                                   f"set root / {split}_dir / pass_name",
+                                   1.0 if c.frame_spacing is None else c.frame_spacing, c.channels,
+                                   c.uniform_size, f"frame-aligned pass {self.short_name!r} ({split}) from "
+                                   f"{folder}")
         return load_vpr_pass(folder, c.depth, f"{c.pass_name} images of the {split} split",
                              f"set root / {split}_dir", c.channels, c.uniform_size,
                              f"VPR pass {c.pass_name!r} ({split}) from {folder}")

@@ -23,6 +23,12 @@ The world:
   that appear in this pass only, then the sensor: half resolution, blur, per-frame drift, Gaussian noise and a
   fixed column pattern. Written as 16-bit PNG counts in 7,000-9,500 (:data:`THERMAL_COUNTS`), read with
   :func:`thermal_depth` (the source's default ``depth``).
+* ``condition`` (``day``, ``dusk``, ``night``, ``snow``): the reference poses of each split in an appearance
+  condition, frame-aligned with ``database`` (the same file names; ``day`` is the database pass itself), for FDN's
+  protocol of several appearances of one route (Nordland's seasons). The facade is relit per condition (colour cast,
+  brightness and contrast, street lamps and lit windows at night, a white pavement and grey sky in snow) and every
+  frame gets an exposure change and sensor noise (snowflakes in ``snow``). Written on first use under
+  ``<root>/conditions/<condition>/``; the route itself, its random streams and its cache name do not change.
 * Query poses are drawn along the route independently of the reference poses (another spacing, offset, lane and
   jitter), so no query has a reference's pose. ``train`` and ``test`` are two traversals of the same route (the
   robot drove it twice): each split has its own reference and query passes.
@@ -60,13 +66,18 @@ from domadapt.errors import DataError
 
 from .data import PlaceImages, load_vpr_pass
 
-__all__ = ["SyntheticRouteSource", "RouteWorld", "Poses", "THERMAL_COUNTS", "thermal_depth", "route_params",
-           "generate_route", "ensure_route", "DESCRIPTION"]
+__all__ = ["SyntheticRouteSource", "RouteWorld", "Poses", "THERMAL_COUNTS", "CONDITIONS", "thermal_depth",
+           "route_params", "generate_route", "ensure_route", "ensure_condition", "generate_condition",
+           "DESCRIPTION"]
 
 DESCRIPTION = "synthetic multispectral route (a stand-in made from scikit-image's photographs, not KAIST)"
 THERMAL_COUNTS = (7000, 9500)
 # Bump when the generator's output changes, so cached routes of an older generator are not reused.
 GENERATOR_VERSION = 1
+# The appearance conditions of the reference poses (``condition``): ``day`` is the database pass itself.
+CONDITIONS = ("day", "dusk", "night", "snow")
+# Bump when a condition's rendering changes (only the conditions' folders are made again, never the route).
+CONDITION_VERSION = 1
 
 _PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "stereo_motorcycle", "immunohistochemistry",
            "hubble_deep_field", "retina")
@@ -271,6 +282,8 @@ class RouteWorld:
         rgb *= (1.0 + 0.15 * np.sin(2 * np.pi * x_m / rng.uniform(30, 50) + rng.uniform(0, 6.3)))[None, :, None]
         rgb = np.clip(rgb, 0.0, 1.0).astype(np.float32)
         thermal = self._thermal_scene(rng, rgb, heat, glass, sky, ground, x_m, y_up)
+        # Kept for the appearance conditions (they draw nothing from ``rng``, so the passes above do not move).
+        self.sky_mask, self.glass_mask = sky, glass != 0
         return (torch.from_numpy(rgb).permute(2, 0, 1).contiguous(),
                 torch.from_numpy(thermal)[None].contiguous())
 
@@ -369,6 +382,73 @@ class RouteWorld:
         lo, hi = THERMAL_COUNTS
         return (lo + (hi - lo) * views).round_().clamp_(lo, hi).to(torch.int32).numpy().astype(np.uint16)
 
+    # --------------------------------------------------------------------------------- appearance conditions
+
+    def condition_strip(self, condition: str) -> torch.Tensor:
+        """The facade by day (3, H, W) relit for ``condition`` (``dusk``, ``night``, ``snow``; ``day`` is the
+        facade itself), in [0, 1]. Deterministic from the world's seed and the condition; nothing is drawn from
+        the world's own random stream."""
+        if condition == "day":
+            return self.rgb
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, 7002, CONDITIONS.index(condition)]))
+        rgb = self.rgb.permute(1, 2, 0).numpy().astype(np.float64)
+        H, W, ppm = self.strip_h, self.strip_w, self.ppm
+        y_up = _STRIP_HEIGHT / 2 - (np.arange(H) + 0.5) / ppm
+        x_m = self.x0 + (np.arange(W) + 0.5) / ppm
+        top = ((y_up - y_up.min()) / (y_up.max() - y_up.min()))[:, None, None]  # 0 at the bottom row, 1 at the top
+        sky = self.sky_mask[..., None]
+        ground = (y_up < -_GROUND)[:, None, None]
+        lum = (rgb @ np.array([0.299, 0.587, 0.114]))[..., None]
+        if condition == "dusk":
+            # A low sun: warm cast, darker and more contrasted, light changing slowly along the street; the sky an
+            # orange-to-violet gradient.
+            along = 0.8 + 0.3 * np.sin(2 * np.pi * x_m / rng.uniform(60, 90) + rng.uniform(0, 2 * np.pi))
+            out = rgb ** 1.35 * np.array([1.05, 0.72, 0.46]) * 0.85 * along[None, :, None]
+            sky_col = (1 - top) * np.array([0.98, 0.58, 0.3]) + top * np.array([0.36, 0.24, 0.52])
+            out = np.where(sky, sky_col, out)
+        elif condition == "night":
+            # Dim blue ambient light, pools of warm light under street lamps every 14-22 m, some windows lit, a
+            # black sky.
+            out = 0.08 * rgb * np.array([0.6, 0.75, 1.2])
+            lamps = np.cumsum(rng.uniform(14.0, 22.0, size=int((W / ppm) // 14) + 2)) + self.x0 - rng.uniform(0, 14)
+            light = np.zeros(W)
+            for xl in lamps:
+                light += np.exp(-(((x_m - xl) / 3.5) ** 2))
+            pool = light[None, :, None] * np.exp(-(((y_up + 0.5) / 3.0) ** 2))[:, None, None]
+            out = out + 0.95 * rgb * pool * np.array([1.0, 0.78, 0.45])
+            cell_x = np.floor((x_m - self.x0) / 1.5).astype(np.int64)
+            cell_y = np.floor((y_up + _GROUND + 10.0) / 3.0).astype(np.int64)
+            on = rng.random((int(cell_y.max()) + 1, int(cell_x.max()) + 1)) < 0.35
+            lit = (self.glass_mask & on[cell_y][:, cell_x])[..., None]
+            out = np.where(lit, (0.55 + 0.35 * lum) * np.array([1.0, 0.82, 0.5]), out)
+            out = np.where(sky, np.array([0.015, 0.02, 0.045]) + 0.02 * (1 - top), out)
+        elif condition == "snow":
+            # Overcast and snowed in: colours washed out, low contrast and bright, a white pavement with a trace
+            # of its texture, a flat grey sky.
+            out = 0.4 * rgb + 0.6 * lum
+            out = 0.5 * out + 0.5 * 0.8
+            out = np.where(ground, 0.86 + 0.12 * (lum - 0.5) + np.array([0.0, 0.01, 0.03]), out)
+            out = np.where(sky, 0.78 - 0.06 * top + np.zeros(3), out)
+        else:  # pragma: no cover - the config accepts only CONDITIONS
+            raise ValueError(f"unknown condition {condition!r}")
+        out = np.clip(out, 0.0, 1.0).astype(np.float32)
+        return torch.from_numpy(out).permute(2, 0, 1).contiguous()
+
+    def render_condition(self, poses: Poses, condition: str, rng: np.random.Generator) -> np.ndarray:
+        """Views of ``poses`` in ``condition``: uint8 (N, H, W, 3). Per frame: a small exposure change and the
+        sensor's noise (strong at night); falling snowflakes in ``snow``."""
+        views = self.sample(self.condition_strip(condition), poses)
+        n, h, w = len(poses), self.height, self.width
+        gain = torch.from_numpy(rng.normal(1.0, 0.05, size=(n, 1, 1, 1)).astype(np.float32))
+        sigma = {"day": 0.01, "dusk": 0.015, "night": 0.035, "snow": 0.01}[condition]
+        noise = torch.from_numpy(rng.standard_normal(size=(n, 3, h, w), dtype=np.float32))
+        views = (views * gain).add_(noise, alpha=sigma)
+        if condition == "snow":
+            flakes = torch.from_numpy((rng.random(size=(n, 1, h, w)) < 0.004).astype(np.float32))
+            flakes = _blur(flakes, 0.7) * 6.0
+            views = views + flakes.clamp_(0, 1) * (0.97 - views)
+        return views.clamp_(0, 1).mul_(255).round_().to(torch.uint8).permute(0, 2, 3, 1).numpy()
+
     # ------------------------------------------------------------------------------------------------ poses
 
     def traversal(self, spacing: float, rng: np.random.Generator, lateral: float, yaw: float, zoom: float,
@@ -425,6 +505,10 @@ class SyntheticRouteSource(DataSource):
             zoom_jitter: the largest log-zoom (0.08: focal length within about +-8%).
             roll_jitter: the largest roll, degrees.
             depth: how the 16-bit thermal counts are brought to [0, 1]; default the written range 7,000-9,500.
+            condition: null (the pass as ``pass_name`` says), or the reference poses (``pass_name: database``)
+                in an appearance condition: ``day`` (the database pass itself), ``dusk``, ``night`` or ``snow``
+                (RGB renderings of the same poses, frame-aligned with the database pass: the same file names,
+                positions and frames). Written under ``<root>/conditions/<condition>/`` on first use.
         """
 
         root: str | None = None
@@ -439,8 +523,13 @@ class SyntheticRouteSource(DataSource):
         zoom_jitter: float = bounded(0.08, min=0.0, max=0.5)
         roll_jitter: float = bounded(2.0, min=0.0, max=15.0)
         depth: DepthNorm = field(default_factory=thermal_depth)
+        condition: Literal["day", "dusk", "night", "snow"] | None = None
 
         def check(self) -> None:
+            if self.condition is not None and self.pass_name != "database":
+                raise ValueError(f"condition {self.condition!r} renders the reference poses in another appearance, "
+                                 f"so it needs pass_name: database (got {self.pass_name!r}); the thermal-like "
+                                 f"queries take no condition")
             if len(self.image_size) != 2 or min(self.image_size) < 8:
                 raise ValueError(f"image_size {self.image_size!r} must be [height, width], each at least 8")
             for name in ("ref_spacing", "query_spacing"):
@@ -449,11 +538,14 @@ class SyntheticRouteSource(DataSource):
                                      f"{self.route_length}")
 
     description = (DESCRIPTION + ": an RGB reference pass by day and a thermal-like 16-bit query pass at night "
-                   "along one synthetic street, positions in metres")
+                   "along one synthetic street, positions in metres; the reference poses also at dusk, at night "
+                   "and in snow (condition)")
 
     @property
     def short_name(self) -> str:
         """The pass's name in tables: which rendering of the synthetic route it is."""
+        if self.config.condition is not None:
+            return f"route {self.config.condition}"
         return "route RGB" if self.config.pass_name == "database" else "route thermal-like"
 
     def route_root(self) -> Path:
@@ -464,6 +556,11 @@ class SyntheticRouteSource(DataSource):
         check_split(split, "the synthetic_route source")
         c = self.config
         root = ensure_route(c)
+        if c.condition not in (None, "day"):
+            folder = ensure_condition(c) / split
+            return load_vpr_pass(folder, c.depth, f"{c.condition} images of the {split} split",
+                                 f"delete {folder.parent} to render it again", description=(
+                                     f"{DESCRIPTION}: the reference poses at {c.condition}, {split} traversal"))
         folder = root / split / c.pass_name
         modality = "RGB reference" if c.pass_name == "database" else "thermal-like 16-bit queries"
         return load_vpr_pass(folder, c.depth, f"{c.pass_name} images of the {split} split",
@@ -474,7 +571,7 @@ class SyntheticRouteSource(DataSource):
 def route_params(config: SyntheticRouteSource.Config) -> dict:
     """The options that decide the route's content (everything but where it goes and how it is read)."""
     d = asdict(config)
-    for key in ("root", "pass_name", "depth"):
+    for key in ("root", "pass_name", "depth", "condition"):  # a condition is rendered beside the route
         d.pop(key)
     d["generator_version"] = GENERATOR_VERSION
     return d
@@ -600,3 +697,68 @@ def _readme(c: SyntheticRouteSource.Config, counts: dict[str, int]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- appearance conditions
+
+
+def condition_params(config: SyntheticRouteSource.Config) -> dict:
+    """What decides a condition's images: the route's parameters, the condition and its renderer's version."""
+    return {**route_params(config), "condition": config.condition, "condition_version": CONDITION_VERSION}
+
+
+def ensure_condition(config: SyntheticRouteSource.Config) -> Path:
+    """The folder of ``config.condition`` (``<route root>/conditions/<condition>``, holding ``train/`` and
+    ``test/``), rendered first when it is absent; the route itself is generated first if needed.
+
+    Raises:
+        DataError: when the folder exists but was rendered with other parameters.
+    """
+    root = ensure_route(config)
+    folder = root / "conditions" / str(config.condition)
+    params = condition_params(config)
+    if not folder.exists():
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+        try:
+            generate_condition(config, tmp)
+            try:
+                os.rename(tmp, folder)
+            except OSError:
+                if not folder.exists():
+                    raise
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    found = folder / "params.json"
+    try:
+        written = json.loads(found.read_text())
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{found} cannot be read ({exc}); delete {folder} to render the condition again") from None
+    if written != params:
+        k = sorted(k for k in set(params) | set(written) if params.get(k) != written.get(k))[0]
+        raise DataError(f"{found}: the condition there was rendered with {k}={written.get(k)!r}, these options ask "
+                        f"{k}={params.get(k)!r}; delete {folder} to render it again")
+    return folder
+
+
+def generate_condition(config: SyntheticRouteSource.Config, out: Path) -> dict[str, int]:
+    """Writes the reference poses of both splits in ``config.condition`` under ``out/<split>/`` (the database
+    pass's file names, so positions and frames are the database's), with ``params.json``.
+
+    Returns:
+        The number of images per split.
+    """
+    c = config
+    world = RouteWorld(c.seed, c.route_length, tuple(c.image_size))
+    jitter = dict(lateral=c.lateral_jitter, yaw=c.yaw_jitter, zoom=c.zoom_jitter, roll=c.roll_jitter)
+    counts = {}
+    for split_id, split in enumerate(("train", "test")):
+        # The database pass's poses: the same stream, drawn in the same order, as generate_route draws them.
+        ref = world.traversal(c.ref_spacing, np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 0])),
+                              **jitter)
+        rng = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 2, CONDITIONS.index(c.condition)]))
+        _write_pass(out / split, ref, world.render_condition(ref, c.condition, rng))
+        counts[split] = len(ref)
+    (out / "params.json").write_text(json.dumps(condition_params(c), sort_keys=True, indent=1) + "\n")
+    return counts

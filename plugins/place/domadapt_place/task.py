@@ -12,12 +12,22 @@ Protocols (each run for each direction of the recipe's ``directions``):
   ``feature`` descriptor.
 
 Directions: ``ab`` takes the source (domain A) pass as the reference map and the target (B) pass as queries; ``ba``
-the reverse. Everything fitted (the vocabulary, PCA, NetVLAD's weights) sees the reference pass only, in the
-representation being evaluated; nothing is chosen by looking at the query pass's results.
+the reverse. With ``pairs`` (recipes of more than two domains, e.g. FDN's one model over four seasons), the task
+evaluates each named (reference domain, query domain) pair of the recipe's ``data.domains`` instead, one row per
+protocol and pair (``adapted_spring_winter``). Everything fitted (the vocabulary, PCA, NetVLAD's weights) sees the
+reference pass only, in the representation being evaluated; nothing is chosen by looking at the query pass's
+results.
 
 Metrics (percent): the paper's top-N accuracy within d metres (a query counts when any of its top N is within d;
 N in {1, 5}, d in {1, 2, 3, 5, 10}), the VPR convention's recall@N within 25 m, the area under the precision-recall
 curve of top-1 matches (FDN's), and, on frame-aligned passes, FDN's accuracy within ±k frames.
+
+FDN's evaluation (reference code dawnos/fdn-pr, ``FDNTrainer._evaluate_epoch_impl``): with the ``feature``
+descriptor every place code is flattened and L2-normalised, each query keeps its most similar reference (cosine;
+here the smallest squared distance of unit vectors, the same order), the match is correct within ``pr_frames``
+frames, and ``pr_auc`` is the area under the precision-recall curve of those top-1 matches ranked by their
+similarity, smoothed to 11 recall levels as the reference's ``smooth_pr`` (``pr_rule: fdn11``, the default;
+:func:`domadapt_place.metrics.pr_auc`). ``frames±3`` is the reference's printed accuracy.
 """
 
 from __future__ import annotations
@@ -99,6 +109,11 @@ class PlaceRecognitionTask(Task):
             frames_aligned: the passes are frame-aligned (Nordland, Alderley): also report accuracy within
                 ±k frames (``frame_ks``) and take the precision-recall curve's correctness from frames
                 (``pr_frames``).
+            pr_rule: how ``pr_auc`` integrates the curve: ``fdn11`` (null, the default: FDN's 11-level smoothing,
+                its published numbers) or ``trapezoid`` (the raw curve).
+            pairs: (reference domain, query domain) pairs of the recipe's ``data.domains`` to evaluate, each a
+                list of two domain names; null: the recipe's source and target in ``directions``. Rows are keyed
+                ``<protocol>_<reference>_<query>``.
             index: faiss search, ``exact`` or an approximate index for large maps (``ivfpq``: the one that keeps
                 recall@1 against exact at 0.99 or more with a 10x speed-up at 1M references; ``ivf``, ``hnsw``).
             uncovered: a query with no reference within the largest distance is an ``error`` (default; checked
@@ -121,6 +136,8 @@ class PlaceRecognitionTask(Task):
         frames_aligned: bool = False
         frame_ks: list[int] = field(default_factory=lambda: [0, 1, 3, 5])
         pr_frames: int = bounded(1, min=0)
+        pr_rule: Literal["fdn11", "trapezoid"] | None = None
+        pairs: list[list[str]] | None = None
         index: Literal["exact", "ivfpq", "ivf", "hnsw"] = "exact"
         uncovered: Literal["error", "keep"] = "error"
         grid_queries: int = bounded(6, min=0)
@@ -148,6 +165,16 @@ class PlaceRecognitionTask(Task):
                 raise ValueError(f"encode_size {self.encode_size!r}: expected [height, width], each at least 8")
             if isinstance(self.encode_size, int) and self.encode_size < 8:
                 raise ValueError(f"encode_size {self.encode_size!r} must be at least 8")
+            if self.pairs is not None:
+                if not self.pairs:
+                    raise ValueError("pairs is empty; name (reference, query) domain pairs or leave it null")
+                for pair in self.pairs:
+                    if len(pair) != 2 or pair[0] == pair[1]:
+                        raise ValueError(f"pairs entry {pair!r}: expected [reference domain, query domain], two "
+                                         f"different domain names")
+                keys = [tuple(p) for p in self.pairs]
+                if len(set(keys)) != len(keys):
+                    raise ValueError(f"pairs {self.pairs!r} names a pair twice")
             resolve_descriptor(self.descriptor)
 
         @property
@@ -183,10 +210,17 @@ class PlaceRecognitionTask(Task):
         query, query_t = self._pass(query_src, "query")
         return (ref_src, ref, ref_t), (query_src, query, query_t)
 
-    def check_data(self, source: Any, target: Any) -> None:
+    def check_data(self, source: Any, target: Any, domains: dict[str, Any] | None = None) -> None:
         """Every pass loads, has positions, and (unless ``uncovered: keep``) every query has a reference within
-        the largest distance threshold; one line naming the file otherwise, before any training."""
+        the largest distance threshold; one line naming the file otherwise, before any training. ``pairs`` must
+        name domains of the recipe (``domains``)."""
         self.config.check()
+        if self.config.pairs is not None and domains is not None:
+            for pair in self.config.pairs:
+                for name in pair:
+                    if name not in domains:
+                        raise RecipeError(f"task.pairs names domain {name!r}; the recipe's domains: "
+                                          f"{', '.join(domains)}", "task.pairs")
         for direction in self.config.directions:
             (_, _, ref_t), (_, _, query_t) = self._passes(source, target, direction)
             cfg = self.config
@@ -214,11 +248,11 @@ class PlaceRecognitionTask(Task):
 
     # ---- one protocol in one direction --------------------------------------------------------------------------
 
-    def _evaluate(self, env: TaskEnv, protocol: str, direction: str, passes: tuple, out_dir: Path | None
-                  ) -> dict[str, Any]:
+    def _evaluate(self, env: TaskEnv, protocol: str, key: str, domains: tuple[str, str], passes: tuple,
+                  out_dir: Path | None) -> dict[str, Any]:
         cfg = self.config
         (ref_src, ref, ref_t), (query_src, query, query_t) = passes
-        ref_domain, query_domain = ("A", "B") if direction == "ab" else ("B", "A")
+        ref_domain, query_domain = domains
         name, cls, dcfg = resolve_descriptor(cfg.descriptor)
         descriptor = cls(dcfg)
         denv = DescriptorEnv(device=torch.device(env.device), seed=env.seed, autocast=env.autocast,
@@ -252,11 +286,10 @@ class PlaceRecognitionTask(Task):
                 row[f"frames±{k}"] = 100.0 * value
         else:
             correct = errors[:, 0] <= cfg.pr_distance
-        row["pr_auc"] = 100.0 * M.pr_auc(scores, correct)
+        row["pr_auc"] = 100.0 * M.pr_auc(scores, correct, rule=cfg.pr_rule or "fdn11")
         for n, value in recall.items():
             row[f"R@{n}"] = 100.0 * value
         thresholds, curve = M.accuracy_curve(errors[:, 0], max(cfg.recall_threshold, max(cfg.distances)), 0.5)
-        key = f"{protocol}_{direction}"
         details: dict[str, Any] = {
             "descriptor": name,
             "descriptor_info": dict(denv.info),
@@ -291,18 +324,36 @@ class PlaceRecognitionTask(Task):
 
     # ---- the table ----------------------------------------------------------------------------------------------
 
+    def _pairs(self, env: TaskEnv) -> list[tuple[str, tuple[str, str], Any, Any]]:
+        """What is evaluated: ``(row suffix, (reference domain, query domain), reference source, query source)``
+        for every direction, or for every entry of ``pairs``."""
+        cfg = self.config
+        if cfg.pairs is None:
+            return [(d, ("A", "B"), env.source, env.target) if d == "ab" else (d, ("B", "A"), env.target, env.source)
+                    for d in cfg.directions]
+        known = dict(env.domains) or {env.source_domain: env.source, env.target_domain: env.target}
+        out = []
+        for ref, query in cfg.pairs:
+            for name in (ref, query):
+                if name not in known:
+                    raise RecipeError(f"task.pairs names domain {name!r}; the recipe's domains: "
+                                      f"{', '.join(known)}", "task.pairs")
+            out.append((f"{ref}_{query}", (ref, query), known[ref], known[query]))
+        return out
+
     def run(self, env: TaskEnv) -> TaskResult:
-        """Evaluate every protocol in every direction.
+        """Evaluate every protocol in every direction (or for every entry of ``pairs``).
 
         Returns:
-            ``rows``: ``<protocol>_<direction>`` -> ``top{N}@{d}m`` (percent), ``pr_auc``, ``R@{N}`` (within
-            ``recall_threshold``) and, on frame-aligned passes, ``frames±{k}``; ``details``: per row the
-            descriptor and what it reports, the passes, timings, the median error, the accuracy-vs-distance curve
-            and the files written (per-query CSV, match grid); plus ``accuracy_png``.
+            ``rows``: ``<protocol>_<direction>`` (or ``<protocol>_<reference>_<query>``) -> ``top{N}@{d}m``
+            (percent), ``pr_auc``, ``R@{N}`` (within ``recall_threshold``) and, on frame-aligned passes,
+            ``frames±{k}``; ``details``: per row the descriptor and what it reports, the passes, timings, the
+            median error, the accuracy-vs-distance curve and the files written (per-query CSV, match grid); plus
+            ``accuracy_png``.
 
         Raises:
             DataError: a pass without images or positions, or a query without any reference in reach.
-            RecipeError: a bad descriptor option.
+            RecipeError: a bad descriptor option, or ``pairs`` naming a domain the recipe does not have.
         """
         cfg = self.config
         cfg.check()
@@ -312,13 +363,25 @@ class PlaceRecognitionTask(Task):
         titles: dict[str, str] = {}
         curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         name = resolve_descriptor(cfg.descriptor)[0]
-        domains = {"A": _short(env.source), "B": _short(env.target)}
-        for direction in cfg.directions:
-            ref_domain, query_domain = ("A", "B") if direction == "ab" else ("B", "A")
-            passes = self._passes(env.source, env.target, direction)  # loaded once for every protocol
+        jobs = self._pairs(env)
+        loaded = []
+        for suffix, domains, ref_src, query_src in jobs:
+            # Every pass loaded (and checked) before the first is described: a bad one stops the run at once.
+            passes = (self._pass(ref_src, "reference"), self._pass(query_src, "query"))
+            passes = ((ref_src, *passes[0]), (query_src, *passes[1]))
+            if cfg.pairs is not None:  # check_data saw only the source and target passes
+                (_, _, ref_t), (_, _, query_t) = passes
+                if len(ref_t["name"]) < cfg.top_k:
+                    raise RecipeError(f"{ref_t['where']} has {len(ref_t['name'])} images, fewer than the "
+                                      f"{cfg.top_k} matches that task.ns / task.recall_ns need", "task.recall_ns")
+                if cfg.uncovered == "error":
+                    M.require_coverage(query_t["position"], ref_t["position"], max(cfg.distances),
+                                       names=query_t["name"], where=query_t["where"])
+            loaded.append((suffix, domains, passes))
+        for suffix, (ref_domain, query_domain), passes in loaded:
             for protocol in cfg.protocols:
-                key = f"{protocol}_{direction}"
-                result = self._evaluate(env, protocol, direction, passes, out_dir)
+                key = f"{protocol}_{suffix}"
+                result = self._evaluate(env, protocol, key, (ref_domain, query_domain), passes, out_dir)
                 rows[key], details[key] = result["row"], result["details"]
                 what = "raw" if protocol == "raw" else env.method_name
                 titles[key] = f"{what}, {ref_domain}→{query_domain}"
@@ -326,6 +389,12 @@ class PlaceRecognitionTask(Task):
         if out_dir is not None:
             details["accuracy_png"] = str(plot_accuracy_vs_distance(
                 curves, out_dir / "accuracy_vs_distance.png", title="Top-1 accuracy against distance threshold"))
-        title = f"Place recognition, {name} (%): reference→query; A: {domains['A']}, B: {domains['B']}"
+        if cfg.pairs is None:
+            where = f"A: {_short(env.source)}, B: {_short(env.target)}"
+        else:
+            named = dict.fromkeys(d for _, pair, _, _ in jobs for d in pair)
+            sources = {d: s for _, pair, *srcs in jobs for d, s in zip(pair, srcs)}
+            where = ", ".join(f"{d}: {_short(sources[d])}" for d in named)
+        title = f"Place recognition, {name} (%): reference→query; {where}"
         return TaskResult(task="place_recognition", rows=rows, details=details, title=title, row_titles=titles,
                           columns=list(cfg.columns))
