@@ -264,7 +264,12 @@ def recipes_check(
 
     r = load_recipe(recipe, set_ or [])
     losses = ", ".join(f"{s.name}×{s.weight:g}" for s in r.losses) or "none"
-    console.print(f"ok: {r.name}: {r.source.name} → {r.target.name}, method {r.method.name}, losses {losses}, "
+    if r.data.domains is None:
+        domains = f"{r.source.name} → {r.target.name}"
+    else:  # named domains: each with its source; the task's source and target named
+        domains = (", ".join(f"{s.domain} ({s.name})" for s in r.domains)
+                   + f" (the task: {r.source_domain} → {r.target_domain})")
+    console.print(f"ok: {r.name}: {domains}, method {r.method.name}, losses {losses}, "
                   f"task {r.task.name if r.task else 'none'}", highlight=False)
     if show:
         console.print(dump_recipe(r), highlight=False, markup=False)
