@@ -269,11 +269,11 @@ def test_a_losss_trainable_parameters_are_optimised_and_checkpointed_and_frozen_
         trainer, run = fit(tmp_path, "learned", data)
         loss = dict((n, l) for n, _, l in trainer._state[1])["learned_scale_test"]
         frozen_before = _LearnedScale(_LearnedScale.Config(2.0)).frozen.weight  # not the same init: check grads
-        assert float(loss.log_scale) != 2.0
+        assert loss.log_scale.item() != 2.0
         assert loss.frozen.weight.grad is None and frozen_before.grad is None
         state = load_checkpoint(run / "checkpoints" / "last.pt")
         assert set(state["loss_params"]["learned_scale_test"]) == {"log_scale"}
-        assert float(state["loss_params"]["learned_scale_test"]["log_scale"]) == float(loss.log_scale)
+        assert float(state["loss_params"]["learned_scale_test"]["log_scale"]) == loss.log_scale.item()
     finally:
         registry._local["domadapt.losses"].pop("learned_scale_test", None)
         registry.refresh()
