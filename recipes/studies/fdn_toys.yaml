@@ -1,11 +1,12 @@
-# FDN's linear-Gaussian toy (synthetic; plugins/disentangle) as a table: the recipe's two domains against six
-# (d0-d5, whose appearance means differ in every direction), each with and without the two adversarial losses.
+# FDN's linear-Gaussian toy (synthetic; plugins/disentangle) as a table: the recipe's two domains (d1's appearance
+# spread three times d0's), two domains differing in one appearance mean only, and six (d0-d5, whose appearance
+# means differ in every direction), the last two also without the adversarial losses.
 # Rows: place / appearance code; columns: canonical correlation (test split, %) with the place latent s, the
-# appearance latent a, a's domain-varying part and a's domain-invariant part (empty from six domains on).
-# Run: domadapt study recipes/studies/fdn_toys.yaml   (12 runs, 29 min on one core each of a shared 2-core CPU)
-# Measured (seeds 0, 1, 2), place code cc with s / with a: 2 domains 71.7 ± 4.2 / 53.4 ± 7.9; 2 domains,
-# autoencoder only 61.8 ± 1.2 / 62.5 ± 3.4; 6 domains 99.5 ± 0.5 / 7.1 ± 3.6; 6 domains, autoencoder only
-# 60.8 ± 5.9 / 63.3 ± 9.7 (full table: plugins/disentangle/README.md).
+# appearance latent a, a's mean-varying part and a's mean-invariant part (empty from six domains on).
+# Run: domadapt study recipes/studies/fdn_toys.yaml   (15 runs, about 30 min on one core each of a 2-core CPU)
+# Measured (seeds 0, 1, 2), place code cc with s / with a: 2 domains 99.2 ± 0.4 / 10.0 ± 2.6; 2 domains, one mean
+# only 71.7 ± 4.2 / 53.4 ± 7.9; the same, autoencoder only 61.8 ± 1.2 / 62.5 ± 3.4; 6 domains 99.5 ± 0.5 /
+# 7.1 ± 3.6; 6 domains, autoencoder only 60.8 ± 5.9 / 63.3 ± 9.7 (full table: plugins/disentangle/README.md).
 name: fdn_toys
 recipe: ../fdn_toy_gaussian.yaml
 title: "FDN linear-Gaussian toy: canonical correlation (test split, %) of each code with each latent"
