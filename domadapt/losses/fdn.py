@@ -59,11 +59,30 @@ def _judge(net, first: list[torch.Tensor], second: list[torch.Tensor]) -> tuple[
     return pred.split(pred.shape[0] // 2)
 
 
-class AppearanceCompatLoss(ConstraintLoss):
+class _CodeAdversarialLoss(ConstraintLoss):
+    """An adversarial term on codes: ``_preds(ctx, detach)`` gives the discriminator's (real, fake) predictions; the
+    autoencoder's term has the targets flipped, the discriminator's is logged as ``d_term``."""
+
+    uses_discriminators = True
+    d_term = ""
+
+    def _preds(self, ctx, detach: bool) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def forward(self, ctx):
+        real, fake = self._preds(ctx, detach=False)
+        return {"all": _two_sided(real, fake, self.config.mode, flipped=True)}
+
+    def discriminator_loss(self, ctx):
+        real, fake = self._preds(ctx, detach=True)
+        return {self.d_term: _two_sided(real, fake, self.config.mode, flipped=False)}
+
+
+class AppearanceCompatLoss(_CodeAdversarialLoss):
     """Place codes with their own appearance codes (real) or with the other domain's (fake), judged by ``D_app``."""
 
     needs = ("p_a", "p_b", "a_a", "a_b")
-    uses_discriminators = True
+    d_term = "D_app"
 
     @dataclass
     class Config:
@@ -76,21 +95,13 @@ class AppearanceCompatLoss(ConstraintLoss):
         place = torch.cat([p_a, p_b])
         return _judge(ctx.method.D_app, [place, place], [torch.cat([a_a, a_b]), torch.cat([a_b, a_a])])
 
-    def forward(self, ctx):
-        real, fake = self._preds(ctx, detach=False)
-        return {"all": _two_sided(real, fake, self.config.mode, flipped=True)}
 
-    def discriminator_loss(self, ctx):
-        real, fake = self._preds(ctx, detach=True)
-        return {"D_app": _two_sided(real, fake, self.config.mode, flipped=False)}
-
-
-class PlaceDomainLoss(ConstraintLoss):
+class PlaceDomainLoss(_CodeAdversarialLoss):
     """Two place codes of one domain (real) or of two domains (fake), judged by ``D_place``; the batch size must be
     even (each batch is split in halves)."""
 
     needs = ("p_a", "p_b")
-    uses_discriminators = True
+    d_term = "D_place"
 
     @dataclass
     class Config:
@@ -110,11 +121,3 @@ class PlaceDomainLoss(ConstraintLoss):
         a1, a2, b1, b2 = p_a[:n], p_a[n:2 * n], p_b[:n], p_b[n:2 * n]
         fake_second = [b2, a2] if self.config.fakes == "paper" else [b1, a2]
         return _judge(ctx.method.D_place, [a1, b1, a1, b1], [a2, b2, *fake_second])
-
-    def forward(self, ctx):
-        real, fake = self._preds(ctx, detach=False)
-        return {"all": _two_sided(real, fake, self.config.mode, flipped=True)}
-
-    def discriminator_loss(self, ctx):
-        real, fake = self._preds(ctx, detach=True)
-        return {"D_place": _two_sided(real, fake, self.config.mode, flipped=False)}

@@ -274,15 +274,7 @@ class Trainer:
                             _set_requires_grad(disc_step, False)
                         with self.precision.autocast():
                             total, terms, ctx = run_g(x_a, x_b, domains)
-                        value = float(total.detach())
-                        if not math.isfinite(value):
-                            self._diverged(step, value, terms)
-                        scaler_g.scale(total).backward()
-                        scaler_g.step(opt_g)
-                        scaler_g.update()
-                        # Gradients are dropped as soon as they are spent, not kept until the next backward: they
-                        # would otherwise sit in memory through the other update and the next forward pass.
-                        opt_g.zero_grad(set_to_none=True)
+                        value = self._update(total, terms, scaler_g, opt_g, step)
                     else:
                         # A discriminator-only step: the tensors its losses read, computed without a graph.
                         total, value, terms = None, None, {}
@@ -295,13 +287,7 @@ class Trainer:
                         _set_requires_grad(disc_step, True)
                         with self.precision.autocast():
                             d_total, d_terms = run_d(ctx)
-                        d_value = float(d_total.detach())
-                        if not math.isfinite(d_value):
-                            self._diverged(step, d_value, d_terms)
-                        scaler_d.scale(d_total).backward()
-                        scaler_d.step(opt_d)
-                        scaler_d.update()
-                        opt_d.zero_grad(set_to_none=True)
+                        self._update(d_total, d_terms, scaler_d, opt_d, step)
                         terms = {**terms, **d_terms}
                     step += 1
                     if value is not None:
@@ -341,6 +327,20 @@ class Trainer:
             dist.barrier()
         return method.eval()
 
+    def _update(self, total: torch.Tensor, terms: dict[str, torch.Tensor], scaler: Any, opt: Any, step: int
+                ) -> float:
+        """One optimiser update on ``total`` (stopping the run when it is not finite); returns its value."""
+        value = float(total.detach())
+        if not math.isfinite(value):
+            self._diverged(step, value, terms)
+        scaler.scale(total).backward()
+        scaler.step(opt)
+        scaler.update()
+        # Gradients are dropped as soon as they are spent, not kept until the next backward: they would otherwise
+        # sit in memory through the other update and the next forward pass.
+        opt.zero_grad(set_to_none=True)
+        return value
+
     def _to_device(self, x: torch.Tensor) -> torch.Tensor:
         x = x.to(self.device, non_blocking=True)
         if self.recipe.train.channels_last:
@@ -373,8 +373,8 @@ class Trainer:
             "scaler_g": scaler_g.state_dict(),
             "scaler_d": scaler_d.state_dict(),
             "losses": {name: loss.extra_state_dict() for name, _, loss in losses},
-            "loss_params": {name: {k: v.detach().cpu() for k, v in trainable_loss_parameters(loss).items()}
-                            for name, _, loss in losses if trainable_loss_parameters(loss)},
+            "loss_params": {name: {k: v.detach().cpu() for k, v in params.items()}
+                            for name, _, loss in losses if (params := trainable_loss_parameters(loss))},
             "rng": rng_state(),
         }
         save_checkpoint(self.checkpoint_path, state)

@@ -586,6 +586,23 @@ def route_root(config: SyntheticRouteSource.Config) -> Path:
     return cache / "domadapt" / "synthetic_route" / digest
 
 
+def _write_whole(folder: Path, generate) -> None:
+    """``generate(tmp)`` into a temporary sibling of ``folder``, then renamed to it: a folder is there whole or not
+    at all. When another process finished the same folder first, theirs is kept (the caller checks it)."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+    try:
+        generate(tmp)
+        try:
+            os.rename(tmp, folder)
+        except OSError:
+            if not folder.exists():
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def ensure_route(config: SyntheticRouteSource.Config) -> Path:
     """The route's folder, generated first when it is absent.
 
@@ -595,19 +612,7 @@ def ensure_route(config: SyntheticRouteSource.Config) -> Path:
     root = route_root(config)
     params = route_params(config)
     if not root.exists():
-        root.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
-        try:
-            generate_route(config, tmp)
-            try:
-                os.rename(tmp, root)
-            except OSError:
-                if not root.exists():
-                    raise
-                # Another process finished the same route first; theirs is checked below.
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+        _write_whole(root, lambda tmp: generate_route(config, tmp))
     found = root / "params.json"
     if not found.is_file():
         raise DataError(f"{root} exists but holds no synthetic route (no params.json); delete it or set another "
@@ -718,18 +723,7 @@ def ensure_condition(config: SyntheticRouteSource.Config) -> Path:
     folder = root / "conditions" / str(config.condition)
     params = condition_params(config)
     if not folder.exists():
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
-        try:
-            generate_condition(config, tmp)
-            try:
-                os.rename(tmp, folder)
-            except OSError:
-                if not folder.exists():
-                    raise
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+        _write_whole(folder, lambda tmp: generate_condition(config, tmp))
     found = folder / "params.json"
     try:
         written = json.loads(found.read_text())
