@@ -58,6 +58,9 @@ def main(argv=None) -> None:
     ap.add_argument("--worker", choices=VARIANTS, help=argparse.SUPPRESS)
     ap.add_argument("--run-dir", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     if args.worker:
         print(json.dumps(worker(args.worker, args.steps, Path(args.run_dir))))
         return

@@ -45,6 +45,9 @@ def main(argv=None) -> None:
     ap.add_argument("--blocks", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
 
     import torch
 

@@ -62,6 +62,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     torch.set_num_threads(1)
     # The reference's 64-channel place code (the recipe's 1,024-d one), as measured in benchmarks/README.md.
     recipe = load_recipe(RECIPE, ["method.place_channels=64"])

@@ -46,6 +46,7 @@ from domadapt.api import fit, prepare_run_dir  # noqa: E402
 from domadapt.nets import InstanceNorm2d  # noqa: E402
 from domadapt.recipe import parse_recipe  # noqa: E402
 from domadapt.testing import tiny_recipe_data  # noqa: E402
+from domadapt.hardware import cpu_summary  # noqa: E402
 from domadapt.train.precision import cpu_has_native_bf16, resolve_device, skip_unusable_triton  # noqa: E402
 
 RESULTS: list[tuple[str, bool, str]] = []
@@ -223,7 +224,7 @@ def main() -> int:
     device = resolve_device(args.device)
     skip_unusable_triton()
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-    print(f"torch {torch.__version__} | device {device} ({name}) | cuda {torch.version.cuda} | "
+    print(f"torch {torch.__version__} | device {device} ({name}) | cpu {cpu_summary()} | cuda {torch.version.cuda} | "
           f"cudnn {torch.backends.cudnn.version() if device.type == 'cuda' else '-'}", flush=True)
     with tempfile.TemporaryDirectory(prefix="domadapt_device_check_") as tmp:
         work = Path(tmp)

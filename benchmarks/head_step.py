@@ -65,6 +65,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="timed epochs per variant, after one warm-up epoch")
     ap.add_argument("--device", choices=["cpu", "cuda", "auto"], default="auto")
     args = ap.parse_args()
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
                           "cpu" if args.device == "auto" else args.device)
     skip_unusable_triton()

@@ -89,6 +89,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {args.threads} thread(s), batch {args.batch}, fp32, CPU")
     torch.manual_seed(0)

@@ -101,6 +101,9 @@ def main() -> None:
                    help="search-time values to try on one build, e.g. ivf=16,32,64 hnsw=64,128")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
+    from domadapt.hardware import cpu_summary
+
+    print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     opts = parse_opts(args.opts)
     sweep = dict(item.split("=", 1) for item in args.sweep)
 

@@ -74,7 +74,6 @@ import importlib.util
 import json
 import logging
 import os
-import platform
 import statistics
 import sys
 import time
@@ -87,6 +86,7 @@ import torch.nn.functional as F
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "plugins" / "segmentation"))
 
+from domadapt.hardware import cpu_summary  # noqa: E402
 from domadapt.train.precision import cpu_has_native_bf16, skip_unusable_triton  # noqa: E402
 from domadapt_segmentation.nets import MFNet, SegNet, SegNetVGG16, prepare_for_inference  # noqa: E402
 
@@ -248,10 +248,15 @@ def run_config(net: str, h: int, w: int, task: str, args, device: torch.device, 
             inductor_config.freezing = True
             compiled = torch.compile(copy.deepcopy(fast))
             t = time.perf_counter()
-            with torch.no_grad():
-                compiled(x)
-            print(f"  torch.compile of {net} {h}x{w}: {time.perf_counter() - t:.1f} s", flush=True)
-            runners.append(inference_runner(compiled, x, None, device, "ours", "compiled"))
+            try:
+                with torch.no_grad():
+                    compiled(x)
+            except Exception as exc:  # no C++ compiler, an unsupported CPU or backend: no compiled row, said why
+                print(f"  torch.compile of {net} {h}x{w} failed, no compiled row: {type(exc).__name__}: "
+                      f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}", flush=True)
+            else:
+                print(f"  torch.compile of {net} {h}x{w}: {time.perf_counter() - t:.1f} s", flush=True)
+                runners.append(inference_runner(compiled, x, None, device, "ours", "compiled"))
     else:
         labels = torch.randint(0, NUM_CLASSES, (args.batch, h, w), generator=g).to(device)
         pairs = [("ours", ours)] + ([("official", official)] if official is not None else [])
@@ -359,7 +364,7 @@ def main(argv=None) -> None:
         for n in nets:
             if NETS[n][2]:
                 official[n] = load_official(args.official.resolve(), NETS[n][2])
-    name = torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or "cpu"
+    name = torch.cuda.get_device_name(device) if device.type == "cuda" else cpu_summary()
     header = (f"torch {torch.__version__} | {device} ({name}) | threads {torch.get_num_threads()} | native bf16 CPU: "
               f"{cpu_has_native_bf16()} | load average at start {os.getloadavg()[0]:.2f}")
     print(header, flush=True)

@@ -17,7 +17,6 @@ import contextlib
 import functools
 import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -51,12 +50,6 @@ def parse_size(text: str) -> dict:
         else:
             nets[key] = yaml.safe_load(value)
     return {"size": int(parts[0]), "channels": int(parts[1]), "batch": int(parts[2]), "nets": nets, "spec": text}
-
-
-def cpu_model() -> str:
-    with contextlib.suppress(OSError), open("/proc/cpuinfo") as fh:
-        return next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name"))
-    return platform.processor() or "unknown"
 
 
 def rss_kib() -> int:  # the current RSS
@@ -417,8 +410,9 @@ def main(argv=None):
         return worker_main(args)
     args.sizes = args.sizes or [parse_size(text) for text in DEFAULT_SIZES]
     import torch
+    from domadapt.hardware import cpu_summary
     from domadapt.train.precision import cpu_has_native_bf16
-    header = {"torch": torch.__version__, "threads": args.threads, "cpu": cpu_model(),
+    header = {"torch": torch.__version__, "threads": args.threads, "cpu": cpu_summary(),
               "native bf16": cpu_has_native_bf16(), "device": args.device,
               "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else "none",
               "load avg before": round(os.getloadavg()[0], 2)}

@@ -20,6 +20,7 @@ from .data.augmentations import Transform
 from .data.base import SPLITS, DataSource, TensorImages, check_split
 from .data.imageio import DepthNorm, read_image
 from .errors import CheckpointError, DataError, DomadaptError, PluginError, RecipeError, RunDirError, TrainingError
+from .hardware import Capability, cpu_info, cpu_summary, fused_conv, fused_conv_op, native_bf16
 from .losses.base import ConstraintLoss
 from .methods.base import (MODEL_RANGE, NONNEGATIVE, UNBOUNDED, Context, Method, TranslationContext, VisualRow,
                            check_domain)
@@ -33,6 +34,8 @@ __all__ = [
     # what they use
     "bounded", "TensorImages", "SPLITS", "check_split", "read_image", "DepthNorm", "VisualRow", "MODEL_RANGE",
     "NONNEGATIVE", "UNBOUNDED", "check_domain", "ReportSection", "ReportFigure", "NATIVE",
+    # what this machine offers the fast paths
+    "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op",
     # building and testing
     "create", "temporary",
     # errors

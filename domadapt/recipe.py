@@ -115,7 +115,7 @@ class TrainConfig:
     flush_denormal: bool = field(default=False, metadata={"doc": (
         "on the CPU, compute subnormal floats (below 1.2e-38) as zero (torch.set_flush_denormal): weights that "
         "weight decay shrinks towards zero otherwise slow every step (FDN's colored digits after 2,500 steps: 97 "
-        "pairs/s, 425 with this on; benchmarks/denormal.py); false: IEEE subnormals, as the recipes' reported "
+        "pairs/s, 425 with this on, on a 2-core AMX CPU; benchmarks/denormal.py); false: IEEE subnormals, as the recipes' reported "
         "figures were measured unless they set it")})
     report: bool = True
     loggers: list[Literal["jsonl", "tensorboard"]] = field(default_factory=lambda: ["jsonl"])

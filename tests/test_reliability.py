@@ -311,6 +311,7 @@ def test_a_longer_schedule_on_resume_is_taken_and_said_in_one_line(tmp_path):
     longer = _recipe(epochs=4, decay_epochs=2, checkpoint_every=6)
     notes: list[str] = []
     trainer = _train(run, longer, resume=True, log=notes.append)
+    notes = [n for n in notes if n != trainer.fast_paths()]  # the precision / fast-path line every fit says
     assert len(notes) == 1 and "\n" not in notes[0], notes
     note = notes[0]
     assert "train.epochs 2 -> 4" in note and "from step 12" in note

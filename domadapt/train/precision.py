@@ -9,32 +9,22 @@ otherwise).
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import sys
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import torch
 
 from ..errors import RecipeError
+from ..hardware import native_bf16
 
 __all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16", "skip_unusable_triton"]
 
 
-@functools.lru_cache(maxsize=1)
 def cpu_has_native_bf16() -> bool:
-    """True where the CPU computes bf16 in hardware (AMX-BF16 or AVX-512 BF16)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        flags = ""
-    if flags:
-        return " amx_bf16" in flags or " avx512_bf16" in flags
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except Exception:
-        return False
+    """True where the CPU computes bf16 in hardware (AMX-BF16 or AVX-512 BF16); see
+    :func:`domadapt.hardware.native_bf16` for the reason in words."""
+    return native_bf16().available
 
 
 def skip_unusable_triton() -> bool:
@@ -77,11 +67,12 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
 
 @dataclass(frozen=True)
 class Precision:
-    """The resolved precision of a run: ``dtype`` is None for fp32."""
+    """The resolved precision of a run: ``dtype`` is None for fp32; ``reason`` says why it was chosen."""
 
     name: str
     device_type: str
     dtype: torch.dtype | None
+    reason: str = field(default="", compare=False)
 
     @property
     def uses_scaler(self) -> bool:
@@ -94,7 +85,10 @@ class Precision:
 
 
 def resolve_precision(name: str, device: torch.device) -> Precision:
-    """Turn the recipe's ``train.precision`` into a :class:`Precision` for ``device``.
+    """Turn the recipe's ``train.precision`` into a :class:`Precision` for ``device``, with the reason in words.
+
+    ``bf16`` asked for on a CPU without native bf16 runs (autocast converts in software there, so it is slower
+    than fp32 but computes the same kind of numbers as on a CPU with AMX); the reason says so.
 
     Raises:
         RecipeError: for fp16 on CPU.
@@ -102,13 +96,21 @@ def resolve_precision(name: str, device: torch.device) -> Precision:
     kind = device.type
     if name == "auto":
         if kind == "cuda":
-            name = "bf16" if torch.cuda.is_bf16_supported() else "fp16"
-        else:
-            name = "bf16" if cpu_has_native_bf16() else "fp32"
+            if torch.cuda.is_bf16_supported():
+                return Precision("bf16", kind, torch.bfloat16, "auto: this GPU computes bf16")
+            return Precision("fp16", kind, torch.float16, "auto: this GPU has no bf16; fp16 with loss scaling")
+        native = native_bf16()
+        if native:
+            return Precision("bf16", kind, torch.bfloat16, f"auto: {native.reason}")
+        return Precision("fp32", kind, None, f"auto: {native.reason}")
     if name == "fp32":
-        return Precision("fp32", kind, None)
+        return Precision("fp32", kind, None, "train.precision: fp32")
     if name == "bf16":
-        return Precision("bf16", kind, torch.bfloat16)
+        if kind == "cpu" and not native_bf16():
+            return Precision("bf16", kind, torch.bfloat16,
+                             f"train.precision: bf16, but {native_bf16().reason}: bf16 autocast runs in software "
+                             f"here, far slower than fp32 ('auto' picks fp32 on this CPU)")
+        return Precision("bf16", kind, torch.bfloat16, "train.precision: bf16")
     if kind != "cuda":
         raise RecipeError("fp16 mixed precision needs CUDA; on CPU use 'bf16' or 'fp32'", "train.precision")
-    return Precision("fp16", kind, torch.float16)
+    return Precision("fp16", kind, torch.float16, "train.precision: fp16, with loss scaling")

@@ -41,6 +41,7 @@ from torch.utils.data import DataLoader, Subset
 from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, Interrupted, TrainingError
+from ..hardware import cpu_info
 from ..recipe import Recipe, dump_recipe
 from .checkpoint import load_checkpoint, previous_path, rng_state, save_checkpoint, set_rng_state
 from .loggers import RunLoggers
@@ -209,13 +210,24 @@ class Trainer:
         cfg = recipe.train
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
-        if cfg.flush_denormal:
-            # Process-wide, like the thread count; a no-op where the CPU cannot (it returns False there).
-            torch.set_flush_denormal(True)
+        # Process-wide, like the thread count; False where the CPU cannot (said in the fast-path line).
+        self.flushing_denormals = bool(cfg.flush_denormal and torch.set_flush_denormal(True))
         self.device = resolve_device(cfg.device, self.local_rank)
         skip_unusable_triton()  # where no GPU is visible; before torch.optim's first step imports torch._dynamo
         self.precision: Precision = resolve_precision(cfg.precision, self.device)
         self.checkpoint_path = self.run_dir / "checkpoints" / "last.pt"
+
+    def fast_paths(self) -> str:
+        """One line saying which precision and which fast paths this run takes, and why (``fit`` logs it)."""
+        cfg, p = self.recipe.train, self.precision
+        parts = [f"precision {p.name} ({p.reason})" if p.reason else f"precision {p.name}",
+                 f"channels_last {'on' if cfg.channels_last else 'off'} (train.channels_last)",
+                 "fused Adam" if self.device.type in FUSED_ADAM_DEVICES else "Adam (no fused kernel on this device)"]
+        if cfg.flush_denormal:
+            parts.append("subnormals flushed to zero" if self.flushing_denormals else
+                         "train.flush_denormal asked for, but this CPU cannot flush subnormals (needs x86 SSE3)")
+        where = str(self.device) if self.device.type != "cpu" else f"cpu ({cpu_info().model}, {cpu_info().kind})"
+        return f"{where}: " + "; ".join(parts)
 
     # ----------------------------------------------------------------------------------------------- set-up
     def _init_distributed(self) -> None:
@@ -271,6 +283,8 @@ class Trainer:
         """
         self._init_distributed()
         r, cfg = self.recipe, self.recipe.train
+        if self.rank == 0:
+            self.log(self.fast_paths())
         method = place_method(build_method(r), r, self.device)
         # Python's and NumPy's global generators too (a plugin's loss or transform may draw from them), per
         # process; they are checkpointed with torch's, so a resumed run continues them.

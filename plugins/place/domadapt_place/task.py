@@ -115,7 +115,8 @@ class PlaceRecognitionTask(Task):
                 list of two domain names; null: the recipe's source and target in ``directions``. Rows are keyed
                 ``<protocol>_<reference>_<query>``.
             index: faiss search, ``exact`` or an approximate index for large maps (``ivfpq``: the one that keeps
-                recall@1 against exact at 0.99 or more with a 10x speed-up at 1M references; ``ivf``, ``hnsw``).
+                recall@1 against exact at 0.99 or more with a 10x speed-up at 1M references on a 2-core AMX CPU;
+                ``ivf``, ``hnsw``).
             uncovered: a query with no reference within the largest distance is an ``error`` (default; checked
                 before training) or is ``kept`` (it counts as a miss).
             grid_queries: queries shown with their top matches in the PNG grid (0: none).

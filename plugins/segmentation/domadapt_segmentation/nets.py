@@ -35,22 +35,21 @@ import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_weights
 
+from domadapt.plugin import fused_conv, fused_conv_op
+
 __all__ = ["MFNet", "SegNet", "SegNetVGG16", "ConvBNAct", "MiniInception", "prepare_for_inference",
            "SEGMENTATION_NETS"]
 
 
-def _pointwise_conv():
-    """oneDNN's convolution with a fused activation (what ``torch.compile`` lowers a CPU convolution and its
-    activation to), or None where this build of torch lacks it."""
-    if not torch.backends.mkldnn.is_available():
-        return None
-    try:
-        return torch.ops.mkldnn._convolution_pointwise.default
-    except (AttributeError, RuntimeError):
-        return None
+# oneDNN's convolution with a fused activation (what ``torch.compile`` lowers a CPU convolution and its activation
+# to), or None where this build of torch lacks it.
+_FUSED_CONV = fused_conv_op()
 
 
-_FUSED_CONV = _pointwise_conv()
+def fused_conv_available(dtype: torch.dtype) -> bool:
+    """Whether :class:`ConvBNAct` can run its fused oneDNN primitive on CPU tensors of ``dtype`` here: fp32 on
+    any x86 CPU with oneDNN; bf16 only where oneDNN accepts it (AVX-512 BW / VL / DQ or AVX-NE-CONVERT)."""
+    return _FUSED_CONV is not None and fused_conv(dtype).available
 
 
 def _cpu_autocast_enabled() -> bool:
@@ -105,7 +104,7 @@ def _subpixel_conv(block: "ConvBNAct") -> "ConvBNAct":
     out.conv.weight = nn.Parameter(w.reshape(4 * conv.out_channels, conv.in_channels, 3, 3).to(conv.weight.dtype))
     bias = conv.bias if conv.bias is not None else torch.zeros(conv.out_channels, device=conv.weight.device)
     out.conv.bias = nn.Parameter(bias.detach().repeat_interleave(4).to(conv.weight.dtype))
-    out.inplace, out.fast = block.inplace, block.fast
+    out.inplace, out.fast, out.fused = block.inplace, block.fast, block.fused
     return out.to(conv.weight.device)
 
 
@@ -117,7 +116,9 @@ class ConvBNAct(nn.Module):
     into the convolution (``bn`` becomes ``nn.Identity``), makes the activation in-place and sets ``fast``: on
     CPU, when the input has the weights' dtype (fp32 or bf16), autocast is off and no gradient is asked for, the
     convolution and its activation then run as one oneDNN primitive (the activation applied to the fp32
-    accumulator before rounding to the output dtype), and :meth:`forward_pooled` pools before activating.
+    accumulator before rounding to the output dtype), and :meth:`forward_pooled` pools before activating. The
+    primitive is used only where this CPU runs it in that dtype (:func:`fused_conv_available`) and ``fused`` is
+    set; otherwise the plain convolution and activation run, with the same values up to rounding.
 
     Args:
         in_channels, out_channels: channels of the convolution.
@@ -137,6 +138,7 @@ class ConvBNAct(nn.Module):
         self.negative_slope = negative_slope
         self.inplace = False
         self.fast = False
+        self.fused = True  # may use the fused primitive where the CPU runs it (prepare_for_inference(fused=...))
 
     def _activate(self, x: torch.Tensor) -> torch.Tensor:
         if self.negative_slope is None:
@@ -147,10 +149,11 @@ class ConvBNAct(nn.Module):
 
     def _fusable(self, x: torch.Tensor) -> bool:
         w = self.conv.weight
-        return (self.fast and _FUSED_CONV is not None and isinstance(self.bn, nn.Identity)
+        return (self.fast and self.fused and isinstance(self.bn, nn.Identity)
                 and x.device.type == "cpu" and x.dtype == w.dtype and x.dtype in (torch.float32, torch.bfloat16)
                 and not _cpu_autocast_enabled()
-                and not (torch.is_grad_enabled() and (x.requires_grad or w.requires_grad)))
+                and not (torch.is_grad_enabled() and (x.requires_grad or w.requires_grad))
+                and fused_conv_available(x.dtype))
 
     def _fused(self, x: torch.Tensor, activate: bool) -> torch.Tensor:
         c = self.conv
@@ -185,7 +188,7 @@ class ConvBNAct(nn.Module):
     def extra_repr(self) -> str:
         act = ("none" if self.negative_slope is None else "relu" if self.negative_slope == 0
                else f"leaky_relu({self.negative_slope})")
-        return f"activation={act}, inplace={self.inplace}, fast={self.fast}"
+        return f"activation={act}, inplace={self.inplace}, fast={self.fast}, fused={self.fused}"
 
 
 class MiniInception(nn.Module):
@@ -327,7 +330,7 @@ class MFNet(_SegmentationNet):
                 weight.copy_(torch.cat((rgb.conv.weight, inf.conv.weight)))
             both.conv.weight.copy_(weight)
             both.conv.bias.copy_(torch.cat((rgb.conv.bias, inf.conv.bias)))
-        both.inplace, both.fast = rgb.inplace, rgb.fast
+        both.inplace, both.fast, both.fused = rgb.inplace, rgb.fast, rgb.fused
         self.conv1_both = both
         del self.conv1_rgb, self.conv1_inf
         self.decode1 = _subpixel_conv(self.decode1)
@@ -501,7 +504,7 @@ SEGMENTATION_NETS = {"mfnet": MFNet, "segnet": SegNet, "segnet_vgg16": SegNetVGG
 
 
 def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
-                          channels_last: bool = False) -> nn.Module:
+                          channels_last: bool = False, fused: bool | None = None) -> nn.Module:
     """A copy of ``model`` optimised for eval-mode inference; ``model`` itself is not changed.
 
     Every :class:`ConvBNAct` inside ``model`` (any module, not only the three networks here) gets its batch norm's
@@ -527,15 +530,26 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
             of that dtype.
         channels_last: store the copy's 4-D weights channels_last; the networks of this module then also make
             their input channels_last, so every feature map stays in that layout.
+        fused: whether the CPU convolutions may run as fused oneDNN primitives. ``None`` (default): where this
+            CPU runs them in the copy's dtype (on AVX2-only CPUs, fp32 yes, bf16 no: there the plain bf16
+            convolutions run); ``False``: never (the plain operations everywhere, same values up to rounding);
+            ``True``: required, refused where the CPU cannot run them.
 
     Returns:
         the prepared copy, on ``model``'s device.
 
     Raises:
-        ValueError: for a non-floating ``dtype``, or a batch norm to fold that keeps no running statistics.
+        ValueError: for a non-floating ``dtype``, a batch norm to fold that keeps no running statistics, or
+            ``fused=True`` where this CPU cannot run the fused primitive in the copy's dtype (the message says
+            what it lacks).
     """
     if dtype is not None and not dtype.is_floating_point:
         raise ValueError(f"dtype must be a floating dtype such as torch.bfloat16; got {dtype}")
+    if fused:
+        want = dtype or next((p.dtype for p in model.parameters() if p.is_floating_point()), torch.float32)
+        if _FUSED_CONV is None or not fused_conv(want).available:
+            raise ValueError(f"prepare_for_inference(fused=True): {fused_conv(want).reason}; pass fused=None to "
+                             f"fall back to plain convolutions where the CPU cannot")
     prepared = copy.deepcopy(model).eval()
     for module in prepared.modules():
         if isinstance(module, ConvBNAct):
@@ -549,6 +563,7 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
                 module.bn = nn.Identity()
             module.inplace = True
             module.fast = True
+            module.fused = fused is not False
     for module in list(prepared.modules()):
         if isinstance(module, _SegmentationNet):
             module._prepare_inference()

@@ -41,12 +41,13 @@ from domadapt import registry
 from domadapt.config import bounded
 from domadapt.data.transforms import resize, resize_target
 from domadapt.errors import DataError, RecipeError, TrainingError
+from domadapt.plugin import fused_conv
 from domadapt.tasks import NATIVE, PROTOCOL_TITLES, ReportFigure, ReportSection, Task, TaskEnv, TaskResult
 from domadapt.train.trainer import make_adam
 
 from . import metrics as M
 from .data import CLASS_NAMES
-from .nets import _SegmentationNet, prepare_for_inference
+from .nets import _SegmentationNet, fused_conv_available, prepare_for_inference
 
 __all__ = ["SegmentationTask", "PROTOCOLS", "TABLE_TITLES", "crop_rescale"]
 
@@ -374,6 +375,20 @@ class SegmentationTask(Task):
         head.eval()  # the last epoch's head is scored: no model selection on a test split
         return head
 
+    def _inference_path(self, env: TaskEnv) -> str:
+        """The line ``run`` logs once: how this package's heads are scored here, and why."""
+        precision = self._precision(env)
+        bf16 = precision is not None and precision.dtype == torch.bfloat16
+        dtype = torch.bfloat16 if bf16 else torch.float32
+        layout = ", channels_last" if precision is not None else ""
+        head = (f"segmentation heads scored as prepared copies (batch norm folded, {'bf16' if bf16 else 'fp32'}"
+                f"{layout})")
+        if torch.device(env.device).type != "cpu":
+            return head
+        if fused_conv_available(dtype):
+            return f"{head} with fused oneDNN convolutions"
+        return f"{head} with plain convolutions: {fused_conv(dtype).reason}"
+
     @torch.no_grad()
     def _score(self, env: TaskEnv, protocol: str, head: torch.nn.Module, dataset: Any, where: str,
                num_classes: int, keep: set[int]) -> tuple[torch.Tensor, list[dict], dict[int, torch.Tensor]]:
@@ -475,6 +490,8 @@ class SegmentationTask(Task):
             raise RecipeError(str(exc), "task") from None
         classes = self._classes(env.source, env.target)
         k = len(classes)
+        if cfg.fast_inference:
+            env.log(self._inference_path(env))
         tests = {s: self._load(env.target, s, "B") for s in cfg.test_splits}
         keep = {s: self._overlay_indices(len(d)) for s, d in tests.items()}
         rows: dict[str, dict[str, float]] = {}

@@ -14,6 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
+from domadapt.plugin import Capability, fused_conv
 from domadapt_segmentation import nets
 from domadapt_segmentation.nets import SEGMENTATION_NETS, ConvBNAct, MFNet, SegNet, SegNetVGG16, prepare_for_inference
 
@@ -217,20 +218,94 @@ def test_prepare_for_inference_folds_the_vgg16_classifier_safely():
         assert torch.allclose(fast(x), ref, rtol=1e-4, atol=1e-4 * ref.abs().max().item())
 
 
+_FUSED_BF16 = fused_conv(torch.bfloat16)
+_FUSED_FP32 = fused_conv(torch.float32)
+needs_fused_bf16 = pytest.mark.skipif(not _FUSED_BF16, reason=f"needs the fused bf16 primitive: {_FUSED_BF16.reason}")
+needs_fused_fp32 = pytest.mark.skipif(not _FUSED_FP32, reason=f"needs the fused fp32 primitive: {_FUSED_FP32.reason}")
+
+
+def _bf16_close_to_fp32(got, ref):
+    assert got.dtype == torch.bfloat16 and got.shape == ref.shape
+    err = (got.float() - ref).abs()
+    # bf16 rounding, as under bf16 autocast: ~0.5% mean; a max-pool index flipped by rounding moves a few pixels more
+    assert err.mean() <= 0.02 * ref.abs().mean() and err.max() <= 0.15 * ref.abs().max()
+
+
+@pytest.mark.parametrize("fused", [pytest.param(True, marks=needs_fused_bf16, id="fused"),
+                                   pytest.param(False, id="unfused")])
 @pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
-def test_prepared_bf16_channels_last_is_close_to_fp32(cls, channels):
+def test_prepared_bf16_channels_last_is_close_to_fp32(cls, channels, fused):
+    # fused=True requires oneDNN's bf16 primitive (AVX-512 BW/VL/DQ or AVX-NE-CONVERT); fused=False runs the plain
+    # bf16 convolutions, which every CPU runs.
+    torch.manual_seed(0)
+    net = _randomise_batch_norms(cls(channels, 9)).eval()
+    fast = prepare_for_inference(net, dtype=torch.bfloat16, channels_last=True, fused=fused)
+    assert all(m.fused is fused for m in fast.modules() if isinstance(m, ConvBNAct))
+    x = torch.randn(1, channels, 64, 96)
+    with torch.no_grad():
+        ref = net(x)
+        got = fast(x)  # fp32 NCHW in: the copy converts
+    _bf16_close_to_fp32(got, ref)
+    assert all(p.dtype == torch.float32 for p in net.parameters())  # the original is untouched
+
+
+@pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
+def test_prepared_bf16_falls_back_where_the_cpu_refuses_the_fused_primitive(cls, channels, monkeypatch):
+    # What an AVX2-only CPU does, on every machine: the capability says no for bf16, so the default prepared copy
+    # never calls the fused op in bf16 (here it would raise, as oneDNN does there) and still computes the net.
+    real = nets._FUSED_CONV
+
+    def refuses_bf16(x, *args):
+        if x.dtype == torch.bfloat16:
+            raise RuntimeError("mkldnn_convolution: bf16 path needs the cpu support avx_ne_convert or avx512bw")
+        return real(x, *args)
+
+    monkeypatch.setattr(nets, "_FUSED_CONV", refuses_bf16)
+    monkeypatch.setattr(nets, "fused_conv", lambda dtype: Capability("fused", dtype != torch.bfloat16, "test"))
     torch.manual_seed(0)
     net = _randomise_batch_norms(cls(channels, 9)).eval()
     fast = prepare_for_inference(net, dtype=torch.bfloat16, channels_last=True)
     x = torch.randn(1, channels, 64, 96)
     with torch.no_grad():
-        ref = net(x)
-        got = fast(x)  # fp32 NCHW in: the copy converts
-    assert got.dtype == torch.bfloat16 and got.shape == ref.shape
-    err = (got.float() - ref).abs()
-    # bf16 rounding, as under bf16 autocast: ~0.5% mean; a max-pool index flipped by rounding moves a few pixels more
-    assert err.mean() <= 0.02 * ref.abs().mean() and err.max() <= 0.15 * ref.abs().max()
-    assert all(p.dtype == torch.float32 for p in net.parameters())  # the original is untouched
+        _bf16_close_to_fp32(fast(x), net(x))
+    with pytest.raises(ValueError, match="fused=True"):
+        prepare_for_inference(net, dtype=torch.bfloat16, fused=True)
+
+
+@pytest.mark.parametrize("dtype", [pytest.param(torch.float32, marks=needs_fused_fp32, id="fp32"),
+                                   pytest.param(torch.bfloat16, marks=needs_fused_bf16, id="bf16")])
+@pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
+def test_prepared_fused_equals_unfused(cls, channels, dtype):
+    # Where both run: the same prepared net with the fused op forced off gives the same outputs. In fp32 to float
+    # rounding; in bf16 the fused activation acts before the rounding to bf16, so values move by a rounding step.
+    torch.manual_seed(0)
+    net = _randomise_batch_norms(cls(channels, 9)).eval()
+    fused = prepare_for_inference(net, dtype=dtype, channels_last=True, fused=True)
+    plain = prepare_for_inference(net, dtype=dtype, channels_last=True, fused=False)
+    calls = []
+    real = nets._FUSED_CONV
+    x = torch.randn(1, channels, 64, 96)
+    with torch.no_grad():
+        try:
+            nets._FUSED_CONV = lambda *a: calls.append(1) or real(*a)
+            a = fused(x).float()
+            n_fused = len(calls)
+            b = plain(x).float()
+        finally:
+            nets._FUSED_CONV = real
+    assert n_fused > 0 and len(calls) == n_fused  # the fused copy used it, the plain one never did
+    if dtype == torch.float32:
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item())
+    else:  # each layer's rounding placed differently compounds through the net as bf16 rounding does
+        err = (a - b).abs()
+        assert err.mean() <= 0.02 * b.abs().mean() and err.max() <= 0.15 * b.abs().max()
+
+
+def test_prepared_fused_true_is_refused_where_the_cpu_cannot(monkeypatch):
+    monkeypatch.setattr(nets, "fused_conv", lambda dtype: Capability(
+        "fused oneDNN conv+activation (bfloat16)", False, "oneDNN refuses it on this CPU (test CPU): needs avx512bw"))
+    with pytest.raises(ValueError, match=r"fused=True.*test CPU.*avx512bw"):
+        prepare_for_inference(MFNet(4, 9).eval(), dtype=torch.bfloat16, fused=True)
 
 
 def test_prepared_mfnet_reads_decode1_sub_pixel_exactly():

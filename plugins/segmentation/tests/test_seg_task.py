@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from domadapt.api import evaluate, fit
 from domadapt.cli import app
 from domadapt.errors import DataError, RecipeError
+from domadapt.plugin import fused_conv
 from domadapt.recipe import parse_recipe
 from domadapt_segmentation.task import TABLE_TITLES, crop_rescale
 
@@ -274,3 +275,21 @@ def test_fast_inference_predicts_what_the_plain_head_predicts(tmp_path):
     assert int(a.sum()) == int(b.sum()) == 4 * 32 * 48
     # The same head (same seed, same training); only rounding differs: at most 1 % of the pixels change class.
     assert int((a - b).abs().sum()) // 2 <= 0.01 * int(a.sum())
+
+
+def test_a_bf16_run_scores_on_every_cpu_and_says_how(tmp_path):
+    # On CPUs whose oneDNN refuses the fused bf16 primitive (AVX2-only), the prepared bf16 heads fall back to plain
+    # bf16 convolutions instead of failing at scoring time; the log says which path ran and why.
+    lines: list[str] = []
+    data = recipe({"protocols": ["target_only"], "test_splits": ["test"]},
+                  train={**NO_TRAINING, "precision": "bf16"})
+    result = fit(parse_recipe(data), tmp_path / "bf16", show_progress=False, log=lines.append)
+    cm = torch.tensor(result.task.details["results"]["mfnet"]["target_only"]["splits"]["test"]["confusion_matrix"])
+    assert int(cm.sum()) == 4 * 32 * 48
+    said = [line for line in lines if line.startswith("segmentation heads scored")]
+    assert len(said) == 1 and "bf16, channels_last" in said[0]
+    fused = fused_conv(torch.bfloat16)
+    assert ("with fused oneDNN convolutions" in said[0]) == fused.available
+    if not fused.available:
+        assert f"with plain convolutions: {fused.reason}" in said[0]
+    assert sum("precision bf16" in line for line in lines) == 1  # the trainer's line, once

@@ -1,0 +1,171 @@
+"""What this machine offers the fast paths, probed once per process.
+
+Every hardware-specific path of domadapt asks here before it runs: bf16 computed natively by the CPU (AMX-BF16 or
+AVX-512 BF16), oneDNN's fused convolution + activation primitive in a given dtype (on CPUs without AVX-512 BW / VL /
+DQ or AVX-NE-CONVERT, oneDNN refuses it in bf16 and fp16 although plain bf16 convolutions run). Each answer is a
+:class:`Capability`: whether the path is available and, in words, why or why not, so that the caller can fall back
+to the plain path and say so, or refuse in one line naming what is missing.
+
+Probes run the operation itself on a tiny tensor (the CPU flags say what the processor has, not what the installed
+build of oneDNN accepts) and are cached, so asking again costs a dictionary lookup. :func:`cpu_info` and
+:func:`cpu_summary` describe the processor for benchmark headers and reports.
+"""
+
+from __future__ import annotations
+
+import functools
+import platform
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+__all__ = ["Capability", "CPUInfo", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op",
+           "RELEVANT_FLAGS"]
+
+# The CPU flags that decide a fast path, in the order a summary lists them.
+RELEVANT_FLAGS = ("avx2", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16", "avx512_fp16",
+                  "avx_ne_convert", "amx_bf16", "amx_fp16")
+
+
+@dataclass(frozen=True)
+class Capability:
+    """Whether a fast path is available here; ``reason`` says why (or why not) in a phrase."""
+
+    name: str
+    available: bool
+    reason: str
+
+    def __bool__(self) -> bool:
+        return self.available
+
+
+@dataclass(frozen=True)
+class CPUInfo:
+    """The processor: its model name, architecture, the flags of :data:`RELEVANT_FLAGS` it has, and the SIMD level
+    PyTorch's own kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``: ``AVX2``, ``AVX512``, …)."""
+
+    model: str
+    arch: str
+    flags: frozenset[str]
+    torch_capability: str
+
+    def has(self, flag: str) -> bool:
+        return flag in self.flags
+
+    @property
+    def kind(self) -> str:
+        """The kind of CPU as the fast paths see it: ``AMX``, ``AVX-512 BF16``, ``AVX-512``, ``AVX2`` or the
+        architecture's name."""
+        if self.has("amx_bf16"):
+            return "AMX"
+        if self.has("avx512_bf16"):
+            return "AVX-512 BF16"
+        if self.has("avx512f"):
+            return "AVX-512"
+        if self.has("avx2"):
+            return "AVX2"
+        return self.arch
+
+
+def _read_cpuinfo() -> tuple[str, set[str]]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "", set()
+    model, flags = "", set()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip().lower()
+        if key in ("model name", "hardware", "cpu model") and not model:
+            model = value.strip()
+        elif key in ("flags", "features") and not flags:
+            flags = set(value.split())
+    return model, flags
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_info() -> CPUInfo:
+    """The processor of this machine (read once from ``/proc/cpuinfo``; elsewhere from :mod:`platform`)."""
+    model, flags = _read_cpuinfo()
+    if not flags:  # not Linux: what torch's own CPU checks say
+        checks = {"avx2": "_is_avx2_supported", "avx512f": "_is_avx512_supported",
+                  "avx512_bf16": "_is_avx512_bf16_supported", "amx_bf16": "_is_amx_tile_supported"}
+        for flag, name in checks.items():
+            try:
+                if getattr(torch.cpu, name)():
+                    flags.add(flag)
+            except (AttributeError, RuntimeError):
+                pass
+    try:
+        capability = torch.backends.cpu.get_cpu_capability()
+    except (AttributeError, RuntimeError):
+        capability = "unknown"
+    return CPUInfo(model or platform.processor() or "unknown CPU", platform.machine() or "unknown",
+                   frozenset(f for f in RELEVANT_FLAGS if f in flags), capability)
+
+
+def cpu_summary() -> str:
+    """One line for a benchmark's header or a report: the model, the relevant flags present and absent, and the
+    SIMD level of PyTorch's kernels, e.g. ``AMD EPYC (x86_64): avx2; no avx512f, avx512_bf16, amx_bf16 | torch
+    kernels AVX2``."""
+    info = cpu_info()
+    shown = ("avx2", "avx512f", "avx512_bf16", "amx_bf16")
+    present = [f for f in shown if info.has(f)]
+    absent = [f for f in shown if not info.has(f)]
+    flags = ", ".join(present) if present else "none of " + ", ".join(shown)
+    if present and absent:
+        flags += "; no " + ", ".join(absent)
+    return f"{info.model} ({info.arch}): {flags} | torch kernels {info.torch_capability}"
+
+
+@functools.lru_cache(maxsize=1)
+def native_bf16() -> Capability:
+    """Whether the CPU computes bf16 in hardware (AMX-BF16 or AVX-512 BF16): where it does not, bf16 autocast still
+    runs, converting in software, and is slower than fp32."""
+    info = cpu_info()
+    for flag in ("amx_bf16", "avx512_bf16"):
+        if info.has(flag):
+            return Capability("native bf16", True, f"this CPU ({info.model}) has {flag}")
+    if not info.flags and info.arch in ("x86_64", "AMD64"):  # flags unreadable: ask oneDNN
+        try:
+            if torch.ops.mkldnn._is_mkldnn_bf16_supported():
+                return Capability("native bf16", True, "oneDNN reports bf16 support")
+        except (AttributeError, RuntimeError):
+            pass
+    return Capability("native bf16", False, f"this CPU ({info.model}) has no native bf16 (neither amx_bf16 nor "
+                                            f"avx512_bf16)")
+
+
+def fused_conv_op():
+    """oneDNN's convolution with a fused activation, ``torch.ops.mkldnn._convolution_pointwise.default``, or None
+    where this build of PyTorch lacks it; whether it runs in a given dtype on this CPU is :func:`fused_conv`'s
+    answer."""
+    if not torch.backends.mkldnn.is_available():
+        return None
+    try:
+        return torch.ops.mkldnn._convolution_pointwise.default
+    except (AttributeError, RuntimeError):
+        return None
+
+
+@functools.lru_cache(maxsize=None)
+def fused_conv(dtype: torch.dtype = torch.float32) -> Capability:
+    """Whether oneDNN's fused convolution + activation (``mkldnn._convolution_pointwise``, what ``torch.compile``
+    lowers a CPU convolution and its activation to) runs here on CPU tensors of ``dtype``.
+
+    The probe runs it on a 1 x 4 x 4 x 4 input: in bf16 and fp16 oneDNN refuses it on CPUs without AVX-512 BW / VL
+    / DQ or AVX-NE-CONVERT (an AVX2-only AMD EPYC, for one), where the unfused convolution still runs.
+    """
+    name = f"fused oneDNN conv+activation ({str(dtype).removeprefix('torch.')})"
+    op = fused_conv_op()
+    if op is None:
+        return Capability(name, False, "this build of PyTorch has no oneDNN fused convolution")
+    x = torch.zeros(1, 4, 4, 4, dtype=dtype)
+    w = torch.zeros(4, 4, 3, 3, dtype=dtype)
+    try:
+        op(x, w, torch.zeros(4, dtype=dtype), [1, 1], [1, 1], [1, 1], 1, "relu", [], "")
+    except (RuntimeError, TypeError, NotImplementedError) as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return Capability(name, False, f"oneDNN refuses it on this CPU ({cpu_info().model}): {detail}")
+    return Capability(name, True, f"oneDNN runs it on this CPU ({cpu_info().model})")
