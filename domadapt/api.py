@@ -239,7 +239,7 @@ def evaluate(run_dir: str | Path, task: str | None = None, device: str = "auto",
         RunDirError, CheckpointError: when the run directory or its checkpoint is missing or broken.
         RecipeError: for an override :func:`eval_recipe` refuses.
     """
-    from .train.precision import resolve_device, resolve_precision
+    from .train.precision import describe_device, resolve_device, resolve_precision
     from .train.trainer import load_method
 
     run_dir = Path(run_dir)
@@ -256,6 +256,8 @@ def evaluate(run_dir: str | Path, task: str | None = None, device: str = "auto",
     dev = resolve_device(device)
     method = load_method(recipe, run_dir, dev)
     precision = resolve_precision(recipe.train.precision, dev)
+    # The table reproduces the fit's where the precision is the fit's (metrics.json records it).
+    (log or print)(f"{describe_device(dev)}: {precision.describe()}")
     files = out.with_suffix("")
     files.mkdir(parents=True, exist_ok=True)
     result = run_task(recipe, method, dev, files, precision, progress_factory, log)

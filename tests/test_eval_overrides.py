@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import pytest
+import torch
 import yaml
 from typer.testing import CliRunner
 
@@ -21,9 +22,11 @@ from domadapt.api import eval_recipe, evaluate, fit
 from domadapt.cli import app
 from domadapt.config import bounded
 from domadapt.errors import DataError, DomadaptError, RecipeError
+from domadapt.hardware import cpu_info
 from domadapt.recipe import parse_recipe
 from domadapt.tasks import Task, TaskResult
 from domadapt.testing import SyntheticShapes, tiny_recipe_data
+from domadapt.train.precision import resolve_precision
 
 runner = CliRunner()
 
@@ -223,3 +226,10 @@ def test_check_data_failing_never_touches_an_existing_run(run):
         fit(parse_recipe(tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "picky"})), run,
             force=True, show_progress=False)
     assert sorted(p.name for p in run.iterdir()) == before and (run / "metrics.json").read_text() == metrics
+
+
+def test_eval_says_the_device_and_precision_it_scores_in(run):
+    lines: list[str] = []
+    evaluate(run, device="cpu", log=lines.append)
+    chosen = resolve_precision(eval_recipe(run).train.precision, torch.device("cpu"))
+    assert lines[0] == f"cpu ({cpu_info().model}, {cpu_info().kind}): {chosen.describe()}"

@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 import torch
 
 from ..errors import RecipeError
-from ..hardware import native_bf16
+from ..hardware import cpu_info, native_bf16
 
-__all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16", "skip_unusable_triton"]
+__all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16", "skip_unusable_triton",
+           "describe_device"]
 
 
 def cpu_has_native_bf16() -> bool:
@@ -65,6 +66,16 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     return torch.device("cpu")
 
 
+def describe_device(device: torch.device) -> str:
+    """``cpu (AMD EPYC, AVX2)`` or ``cuda:0 (NVIDIA H100 80GB HBM3)``: the device and what it is, for the line a
+    run logs before it computes."""
+    if device.type == "cpu":
+        return f"cpu ({cpu_info().model}, {cpu_info().kind})"
+    if device.type == "cuda":
+        return f"{device} ({torch.cuda.get_device_name(device)})"
+    return str(device)
+
+
 @dataclass(frozen=True)
 class Precision:
     """The resolved precision of a run: ``dtype`` is None for fp32; ``reason`` says why it was chosen."""
@@ -77,6 +88,10 @@ class Precision:
     @property
     def uses_scaler(self) -> bool:
         return self.dtype == torch.float16
+
+    def describe(self) -> str:
+        """``precision fp32 (auto: …)``: the name and why it was chosen."""
+        return f"precision {self.name} ({self.reason})" if self.reason else f"precision {self.name}"
 
     def autocast(self):
         if self.dtype is None:

@@ -41,11 +41,10 @@ from torch.utils.data import DataLoader, Subset
 from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, Interrupted, TrainingError
-from ..hardware import cpu_info
 from ..recipe import Recipe, dump_recipe
 from .checkpoint import load_checkpoint, previous_path, rng_state, save_checkpoint, set_rng_state
 from .loggers import RunLoggers
-from .precision import Precision, resolve_device, resolve_precision, skip_unusable_triton
+from .precision import Precision, describe_device, resolve_device, resolve_precision, skip_unusable_triton
 from .progress import TrainProgress
 from .visuals import save_grid
 
@@ -220,14 +219,13 @@ class Trainer:
     def fast_paths(self) -> str:
         """One line saying which precision and which fast paths this run takes, and why (``fit`` logs it)."""
         cfg, p = self.recipe.train, self.precision
-        parts = [f"precision {p.name} ({p.reason})" if p.reason else f"precision {p.name}",
+        parts = [p.describe(),
                  f"channels_last {'on' if cfg.channels_last else 'off'} (train.channels_last)",
                  "fused Adam" if self.device.type in FUSED_ADAM_DEVICES else "Adam (no fused kernel on this device)"]
         if cfg.flush_denormal:
             parts.append("subnormals flushed to zero" if self.flushing_denormals else
                          "train.flush_denormal asked for, but this CPU cannot flush subnormals (needs x86 SSE3)")
-        where = str(self.device) if self.device.type != "cpu" else f"cpu ({cpu_info().model}, {cpu_info().kind})"
-        return f"{where}: " + "; ".join(parts)
+        return f"{describe_device(self.device)}: " + "; ".join(parts)
 
     # ----------------------------------------------------------------------------------------------- set-up
     def _init_distributed(self) -> None:
