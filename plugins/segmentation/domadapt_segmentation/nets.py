@@ -547,7 +547,7 @@ def prepare_for_inference(model: nn.Module, dtype: torch.dtype | None = None,
         raise ValueError(f"dtype must be a floating dtype such as torch.bfloat16; got {dtype}")
     if fused:
         want = dtype or next((p.dtype for p in model.parameters() if p.is_floating_point()), torch.float32)
-        if _FUSED_CONV is None or not fused_conv(want).available:
+        if not fused_conv_available(want):
             raise ValueError(f"prepare_for_inference(fused=True): {fused_conv(want).reason}; pass fused=None to "
                              f"fall back to plain convolutions where the CPU cannot")
     prepared = copy.deepcopy(model).eval()
