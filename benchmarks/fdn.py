@@ -47,10 +47,10 @@ LOSSES = {"reconstruction": {"weight": 1.0}, "appearance_compat": {"weight": 0.0
 
 
 def native_bf16() -> bool:
-    if torch.cuda.is_available():
-        return True
-    flags = open("/proc/cpuinfo").read() if os.path.exists("/proc/cpuinfo") else ""
-    return "amx_bf16" in flags or "avx512_bf16" in flags
+    """CUDA, or a CPU that computes bf16 in hardware (domadapt.hardware's check, as the trainer's ``auto``)."""
+    from domadapt.hardware import native_bf16 as cpu_native_bf16
+
+    return torch.cuda.is_available() or cpu_native_bf16().available
 
 
 def recipe(size: int, batch: int, base: int):
