@@ -11,8 +11,10 @@
 name: place_embedded
 seed: 0
 data:
-  source: {name: synthetic_route, pass_name: database}
-  target: {name: synthetic_route, pass_name: queries}
+  # version v1: the route docs/results.md's tables were measured on (v2, the calibrated street, is the source's
+  # default; its tables come with its own schedule, docs/place_data.md).
+  source: {name: synthetic_route, pass_name: database, version: v1}
+  target: {name: synthetic_route, pass_name: queries, version: v1}
   image_size: [48, 64]
   load_size: [54, 72]
   flip: false            # a mirrored street is another street

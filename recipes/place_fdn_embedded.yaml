@@ -23,11 +23,11 @@
 name: place_fdn_embedded
 seed: 0
 data:
-  domains:
-    day: {name: synthetic_route, pass_name: database, condition: day}
-    dusk: {name: synthetic_route, pass_name: database, condition: dusk}
-    night: {name: synthetic_route, pass_name: database, condition: night}
-    snow: {name: synthetic_route, pass_name: database, condition: snow}
+  domains:  # version v1: the route docs/results.md's Table 5 was measured on
+    day: {name: synthetic_route, pass_name: database, condition: day, version: v1}
+    dusk: {name: synthetic_route, pass_name: database, condition: dusk, version: v1}
+    night: {name: synthetic_route, pass_name: database, condition: night, version: v1}
+    snow: {name: synthetic_route, pass_name: database, condition: snow, version: v1}
   source: day             # the task's database (reference map)
   target: night           # the task's queries
   image_size: 128

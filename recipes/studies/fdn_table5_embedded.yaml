@@ -18,7 +18,7 @@ variants:
   day_dusk:
     label: "2 conditions: day + dusk"
     set:
-      data.domains: {day: &day {name: synthetic_route, pass_name: database, condition: day}, dusk: &dusk {name: synthetic_route, pass_name: database, condition: dusk}}
+      data.domains: {day: &day {name: synthetic_route, pass_name: database, condition: day, version: v1}, dusk: &dusk {name: synthetic_route, pass_name: database, condition: dusk, version: v1}}
       data.source: day
       data.target: dusk
       task.protocols: [adapted]
@@ -26,7 +26,7 @@ variants:
   day_night:
     label: "2 conditions: day + night"
     set:
-      data.domains: {day: *day, night: &night {name: synthetic_route, pass_name: database, condition: night}}
+      data.domains: {day: *day, night: &night {name: synthetic_route, pass_name: database, condition: night, version: v1}}
       data.source: day
       data.target: night
       task.protocols: [adapted]
@@ -34,7 +34,7 @@ variants:
   day_snow:
     label: "2 conditions: day + snow"
     set:
-      data.domains: {day: *day, snow: &snow {name: synthetic_route, pass_name: database, condition: snow}}
+      data.domains: {day: *day, snow: &snow {name: synthetic_route, pass_name: database, condition: snow, version: v1}}
       data.source: day
       data.target: snow
       task.protocols: [adapted]

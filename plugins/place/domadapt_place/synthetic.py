@@ -78,6 +78,10 @@ GENERATOR_VERSION = 1
 CONDITIONS = ("day", "dusk", "night", "snow")
 # Bump when a condition's rendering changes (only the conditions' folders are made again, never the route).
 CONDITION_VERSION = 1
+# The generator version of ``version: v2`` routes (domadapt_place.street); bump when its output changes.
+STREET_VERSION = 1
+# The options only ``version: v2`` reads (a v1 route's parameters leave them out).
+_V2_OPTIONS = ("design_pool", "query_lane", "query_height", "query_yaw", "thermal_scale", "agc_lag")
 
 _PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "stereo_motorcycle", "immunohistochemistry",
            "hubble_deep_field", "retina")
@@ -136,6 +140,11 @@ def _blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return F.conv2d(F.pad(x, (0, 0, r, r), mode="reflect"), k.view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
 
 
+def _column(x) -> torch.Tensor:
+    """Per-pose values as a float32 (N, 1, 1) tensor, to broadcast over a view's pixels."""
+    return torch.as_tensor(np.asarray(x, dtype=np.float32))[:, None, None]
+
+
 @dataclass
 class Poses:
     """Camera poses of one traversal.
@@ -147,6 +156,7 @@ class Poses:
         zoom: focal length relative to the nominal one.
         roll: degrees.
         east, north: the camera's position in metres (rounded to 1 cm: what the file names say).
+        height: metres above the nominal camera height (version ``v2``; ``None`` in ``v1``).
     """
 
     s: np.ndarray
@@ -156,6 +166,7 @@ class Poses:
     roll: np.ndarray
     east: np.ndarray
     north: np.ndarray
+    height: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.s)
@@ -321,21 +332,23 @@ class RouteWorld:
 
     # -------------------------------------------------------------------------------------------- the views
 
+    def _ray_tangents(self, poses: Poses, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ray tangents (a to the right, b down) of every pixel of ``h`` x ``w`` views of ``poses``, after
+        each pose's zoom and roll: two (N, h, w) tensors."""
+        t = self.tan_half
+        u = (2 * (torch.arange(w, dtype=torch.float32) + 0.5) / w - 1) * t
+        v = (2 * (torch.arange(h, dtype=torch.float32) + 0.5) / h - 1) * t * h / w
+        a0, b0 = u[None, None, :], v[None, :, None]
+        roll, zoom = torch.deg2rad(_column(poses.roll)), _column(poses.zoom)
+        cr, sr = torch.cos(roll) / zoom, torch.sin(roll) / zoom
+        return a0 * cr - b0 * sr, a0 * sr + b0 * cr
+
     def _grid(self, poses: Poses) -> torch.Tensor:
         """Sampling grid (1, N*H, W, 2) of the views of ``poses`` on the strip (``grid_sample`` coordinates)."""
-        H, W, t = self.height, self.width, self.tan_half
-        u = (2 * (torch.arange(W, dtype=torch.float32) + 0.5) / W - 1) * t
-        v = (2 * (torch.arange(H, dtype=torch.float32) + 0.5) / H - 1) * t * H / W
-        a0, b0 = u[None, None, :], v[None, :, None]  # ray tangents: a right, b down
-
-        def col(x):
-            return torch.as_tensor(np.asarray(x, dtype=np.float32))[:, None, None]
-
-        roll, yaw = torch.deg2rad(col(poses.roll)), torch.deg2rad(col(poses.yaw))
-        zoom, dist = col(poses.zoom), _FACADE_DISTANCE + col(poses.lateral)
-        cr, sr = torch.cos(roll) / zoom, torch.sin(roll) / zoom
-        a = a0 * cr - b0 * sr
-        b = a0 * sr + b0 * cr
+        H, W = self.height, self.width
+        a, b = self._ray_tangents(poses, H, W)
+        col = _column
+        yaw, dist = torch.deg2rad(col(poses.yaw)), _FACADE_DISTANCE + col(poses.lateral)
         # The ray (a, b, 1) turned by the yaw about the vertical, cut with the facade plane at ``dist``.
         cy, sy = torch.cos(yaw), torch.sin(yaw)
         depth = dist / (cy - a * sy)  # the ray's length factor to the plane
@@ -350,7 +363,8 @@ class RouteWorld:
         """The views of ``poses`` on ``strip`` (C, Hs, Ws): float32 (N, C, H, W)."""
         out = []
         for i in range(0, len(poses), batch):
-            sub = Poses(*(getattr(poses, f)[i:i + batch] for f in Poses.__dataclass_fields__))
+            sub = Poses(*(getattr(poses, f)[i:i + batch] for f in Poses.__dataclass_fields__
+                          if getattr(poses, f) is not None))
             v = F.grid_sample(strip[None], self._grid(sub), mode="bilinear", padding_mode="border",
                               align_corners=False)
             out.append(v[0].reshape(strip.shape[0], len(sub), self.height, self.width).transpose(0, 1))
@@ -437,8 +451,11 @@ class RouteWorld:
     def render_condition(self, poses: Poses, condition: str, rng: np.random.Generator) -> np.ndarray:
         """Views of ``poses`` in ``condition``: uint8 (N, H, W, 3). Per frame: a small exposure change and the
         sensor's noise (strong at night); falling snowflakes in ``snow``."""
-        views = self.sample(self.condition_strip(condition), poses)
-        n, h, w = len(poses), self.height, self.width
+        return self._condition_sensor(self.sample(self.condition_strip(condition), poses), condition, rng)
+
+    def _condition_sensor(self, views: torch.Tensor, condition: str, rng: np.random.Generator) -> np.ndarray:
+        """The camera of the appearance conditions on views (N, 3, H, W) in [0, 1]: uint8 (N, H, W, 3)."""
+        n, h, w = views.shape[0], self.height, self.width
         gain = torch.from_numpy(rng.normal(1.0, 0.05, size=(n, 1, 1, 1)).astype(np.float32))
         sigma = {"day": 0.01, "dusk": 0.015, "night": 0.035, "snow": 0.01}[condition]
         noise = torch.from_numpy(rng.standard_normal(size=(n, 3, h, w), dtype=np.float32))
@@ -509,6 +526,19 @@ class SyntheticRouteSource(DataSource):
                 in an appearance condition: ``day`` (the database pass itself), ``dusk``, ``night`` or ``snow``
                 (RGB renderings of the same poses, frame-aligned with the database pass: the same file names,
                 positions and frames). Written under ``<root>/conditions/<condition>/`` on first use.
+            version: which world: ``v2`` (the default: :mod:`domadapt_place.street`, terraces of repeated house
+                designs, curb objects and a ground plane, two drives in different lanes, thermal from materials
+                and a sensor model; calibrated on the raw baselines, docs/place_data.md) or ``v1`` (the route
+                of the tables measured before it: a facade of scikit-image's photographs; the options below do
+                not apply to it).
+            design_pool: ``v2``: how many house designs the whole route's terraces draw from (fewer: more places
+                look alike).
+            query_lane: ``v2``: metres the query drive's other lane lies further from the facade than the
+                reference's lane; the query drive changes between the two every 40-120 m.
+            query_height: ``v2``: metres the query camera is mounted above the reference camera.
+            query_yaw: ``v2``: degrees the query camera is turned along the route against the reference camera.
+            thermal_scale: ``v2``: the thermal sensor's resolution as a fraction of ``image_size``.
+            agc_lag: ``v2``: how much of the thermal camera's gain carries over from one frame to the next.
         """
 
         root: str | None = None
@@ -524,6 +554,13 @@ class SyntheticRouteSource(DataSource):
         roll_jitter: float = bounded(2.0, min=0.0, max=15.0)
         depth: DepthNorm = field(default_factory=thermal_depth)
         condition: Literal["day", "dusk", "night", "snow"] | None = None
+        version: Literal["v1", "v2"] = "v2"
+        design_pool: int = bounded(4, min=1, max=64)
+        query_lane: float = bounded(3.2, min=-3.0, max=8.0)
+        query_height: float = bounded(0.3, min=-1.0, max=1.5)
+        query_yaw: float = bounded(6.0, min=-20.0, max=20.0)
+        thermal_scale: float = bounded(0.5, min=0.1, max=1.0)
+        agc_lag: float = bounded(0.7, min=0.0, max=0.99)
 
         def check(self) -> None:
             if self.condition is not None and self.pass_name != "database":
@@ -582,8 +619,61 @@ def route_params(config: SyntheticRouteSource.Config) -> dict:
     d = asdict(config)
     for key in ("root", "pass_name", "depth", "condition"):  # a condition is rendered beside the route
         d.pop(key)
-    d["generator_version"] = GENERATOR_VERSION
+    if config.version == "v1":  # exactly the parameters v1 routes were written with, so their caches stay valid
+        for key in _V2_OPTIONS + ("version",):
+            d.pop(key)
+        d["generator_version"] = GENERATOR_VERSION
+    else:
+        d["generator_version"] = STREET_VERSION
     return d
+
+
+def _world(config: SyntheticRouteSource.Config) -> RouteWorld:
+    """The world of ``config.version``."""
+    c = config
+    if c.version == "v1":
+        return RouteWorld(c.seed, c.route_length, tuple(c.image_size))
+    from .street import StreetOptions, StreetWorld  # street builds on this module's camera and poses
+
+    return StreetWorld(c.seed, c.route_length, tuple(c.image_size),
+                       StreetOptions(**{k: getattr(c, k) for k in _V2_OPTIONS}))
+
+
+def _lane_changes(length: float, offset: float, rng: np.random.Generator):
+    """The query drive's lane along the route: stretches of 40-120 m alternately in the reference's lane and
+    ``offset`` metres further out, changing lanes over 15 m; a function of the arc length."""
+    edges, lanes, s, lane = [0.0], [], 0.0, float(rng.random() < 0.5)
+    while s < length:
+        lanes.append(lane)
+        s += rng.uniform(40.0, 120.0)
+        edges.append(s)
+        lane = 1.0 - lane
+    knots_s, knots_v = [], []
+    for (a, b), v in zip(zip(edges[:-1], edges[1:]), lanes):
+        knots_s += [a + 7.5, b - 7.5]
+        knots_v += [v, v]
+    return lambda arc: offset * np.interp(arc, knots_s, knots_v)
+
+
+def _traversals(config: SyntheticRouteSource.Config, world: RouteWorld, split_id: int) -> tuple:
+    """The reference and query drives of one split and their random streams (the renderers draw on from them)."""
+    c = config
+    jitter = dict(lateral=c.lateral_jitter, yaw=c.yaw_jitter, zoom=c.zoom_jitter, roll=c.roll_jitter)
+    rng_ref = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 0]))
+    rng_q = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 1]))
+    ref = world.traversal(c.ref_spacing, rng_ref, **jitter)
+    if c.version == "v1":
+        # The queries drive in another lane (offset by half the lateral jitter) at their own spacing.
+        q = _apart(world.traversal(c.query_spacing, rng_q, lane=0.5 * c.lateral_jitter, **jitter), ref, world)
+        return ref, q, rng_ref, rng_q
+    q = world.traversal(c.query_spacing, rng_q, **jitter)
+    lane = _lane_changes(world.length, c.query_lane, np.random.default_rng(np.random.SeedSequence(
+        [c.seed, split_id, 3])))
+    q = _apart(world._poses(q.s, q.lateral + lane(q.s), q.yaw, q.zoom, q.roll), ref, world)
+    ref.height = np.zeros(len(ref))
+    q.yaw = q.yaw + c.query_yaw
+    q.height = np.full(len(q), c.query_height)
+    return ref, q, rng_ref, rng_q
 
 
 def route_root(config: SyntheticRouteSource.Config) -> Path:
@@ -645,15 +735,10 @@ def generate_route(config: SyntheticRouteSource.Config, out: Path) -> dict[str, 
         The number of images per ``<split>/<pass>``.
     """
     c = config
-    world = RouteWorld(c.seed, c.route_length, tuple(c.image_size))
-    jitter = dict(lateral=c.lateral_jitter, yaw=c.yaw_jitter, zoom=c.zoom_jitter, roll=c.roll_jitter)
+    world = _world(c)
     counts = {}
     for split_id, split in enumerate(("train", "test")):
-        rng_ref = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 0]))
-        rng_q = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 1]))
-        ref = world.traversal(c.ref_spacing, rng_ref, **jitter)
-        # The queries drive in another lane (offset by half the lateral jitter) at their own spacing.
-        q = _apart(world.traversal(c.query_spacing, rng_q, lane=0.5 * c.lateral_jitter, **jitter), ref, world)
+        ref, q, rng_ref, rng_q = _traversals(c, world, split_id)
         for name, poses, images in (("database", ref, world.render_rgb(ref, rng_ref)),
                                     ("queries", q, world.render_thermal(q, rng_q))):
             _write_pass(out / split / name, poses, images)
@@ -680,32 +765,53 @@ def _write_pass(folder: Path, poses: Poses, images: np.ndarray) -> None:
         list(pool.map(save, range(len(names))))
     with open(folder / "poses.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["filename", "x", "y", "frame", "s_m", "lateral_m", "yaw_deg", "zoom", "roll_deg"])
+        height = poses.height is not None
+        w.writerow(["filename", "x", "y", "frame", "s_m", "lateral_m", "yaw_deg", "zoom", "roll_deg"]
+                   + (["height_m"] if height else []))
         for i, name in enumerate(names):
             w.writerow([name, f"{poses.east[i]:.2f}", f"{poses.north[i]:.2f}", i, f"{poses.s[i]:.6f}",
                         f"{poses.lateral[i]:.6f}", f"{poses.yaw[i]:.6f}", f"{poses.zoom[i]:.6f}",
-                        f"{poses.roll[i]:.6f}"])
+                        f"{poses.roll[i]:.6f}"] + ([f"{poses.height[i]:.6f}"] if height else []))
 
 
 def _readme(c: SyntheticRouteSource.Config, counts: dict[str, int]) -> str:
     lo, hi = THERMAL_COUNTS
-    lines = [
-        f"{DESCRIPTION[0].upper()}{DESCRIPTION[1:]}.",
-        "",
-        "Generated by domadapt_place.synthetic (the synthetic_route data source). This is NOT real sensor data:",
-        "a facade strip assembled from scikit-image's sample photographs along a synthetic curving street,",
-        "viewed by a simulated side-looking camera with pose jitter.",
-        "",
-        "  <split>/database/  RGB by day, 8-bit PNG (the reference map)",
-        f"  <split>/queries/   thermal-like at night, 16-bit PNG counts {lo}-{hi}: grey levels a non-monotonic",
-        "                     function of the scene, hot objects (cars, people) only here, half resolution,",
-        "                     blur, drift, Gaussian and fixed column noise",
+    if c.version == "v1":
+        head = [
+            f"{DESCRIPTION[0].upper()}{DESCRIPTION[1:]}.",
+            "",
+            "Generated by domadapt_place.synthetic (the synthetic_route data source). This is NOT real sensor data:",
+            "a facade strip assembled from scikit-image's sample photographs along a synthetic curving street,",
+            "viewed by a simulated side-looking camera with pose jitter.",
+            "",
+            "  <split>/database/  RGB by day, 8-bit PNG (the reference map)",
+            f"  <split>/queries/   thermal-like at night, 16-bit PNG counts {lo}-{hi}: grey levels a non-monotonic",
+            "                     function of the scene, hot objects (cars, people) only here, half resolution,",
+            "                     blur, drift, Gaussian and fixed column noise"]
+        pose_fields, extra = "lateral offset, yaw, zoom, roll", ""
+    else:
+        head = [
+            f"{DESCRIPTION[0].upper()}{DESCRIPTION[1:]}, version v2 (the street).",
+            "",
+            "Generated by domadapt_place.street (the synthetic_route data source, version: v2). This is NOT real",
+            "sensor data: a rendered street of terraces of repeated house designs, shops, offices and gardens, with",
+            "trees, lamp posts and parked cars at the curb and a road with markings, seen by a side-looking camera.",
+            "",
+            "  <split>/database/  RGB by day (sun shadows), 8-bit PNG (the reference map): the lane by the facade",
+            f"  <split>/queries/   thermal after sunset, 16-bit PNG counts {lo}-{hi}: temperatures from materials,",
+            f"                     a sensor at {c.thermal_scale:g} of the size with blur, automatic gain, vignetting",
+            "                     and column noise; another drive (lanes changing, camera higher and turned),",
+            "                     other parked cars and people"]
+        pose_fields = "lateral offset, yaw, zoom, roll, height"
+        extra = (f", {c.design_pool} house designs, query lane +{c.query_lane:g} m, camera +{c.query_height:g} m "
+                 f"and {c.query_yaw:g} deg")
+    lines = head + [
         "  file names         <frame>@<east m>@<north m>@.png, a local east/north frame (origin: the route's start)",
-        "  poses.csv          every frame's full pose (arc length, lateral offset, yaw, zoom, roll)",
+        f"  poses.csv          every frame's full pose (arc length, {pose_fields})",
         "  train / test       two traversals of the same route (the same street driven twice)",
         "",
         f"seed {c.seed}, route {c.route_length:g} m, reference every {c.ref_spacing:g} m, query every "
-        f"{c.query_spacing:g} m, images {c.image_size[0]}x{c.image_size[1]} px (height x width)",
+        f"{c.query_spacing:g} m, images {c.image_size[0]}x{c.image_size[1]} px (height x width){extra}",
         "images: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
         f"read the queries with DepthNorm(rule='fixed', low={lo}, high={hi}).",
         "",
@@ -753,13 +859,11 @@ def generate_condition(config: SyntheticRouteSource.Config, out: Path) -> dict[s
         The number of images per split.
     """
     c = config
-    world = RouteWorld(c.seed, c.route_length, tuple(c.image_size))
-    jitter = dict(lateral=c.lateral_jitter, yaw=c.yaw_jitter, zoom=c.zoom_jitter, roll=c.roll_jitter)
+    world = _world(c)
     counts = {}
     for split_id, split in enumerate(("train", "test")):
-        # The database pass's poses: the same stream, drawn in the same order, as generate_route draws them.
-        ref = world.traversal(c.ref_spacing, np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 0])),
-                              **jitter)
+        # The database pass's poses: the same streams, drawn in the same order, as generate_route draws them.
+        ref = _traversals(c, world, split_id)[0]
         rng = np.random.default_rng(np.random.SeedSequence([c.seed, split_id, 2, CONDITIONS.index(c.condition)]))
         _write_pass(out / split, ref, world.render_condition(ref, c.condition, rng))
         counts[split] = len(ref)

@@ -1,4 +1,5 @@
-"""The synthetic multispectral route: determinism, its VPR names, its thermal pass, and that it holds places."""
+"""The synthetic multispectral route, version v1 (the photo facade of the tables measured before v2): determinism,
+its VPR names, its thermal pass, and that it holds places. Version v2 (the street) is tests/test_street.py's."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from domadapt_place import synthetic  # noqa: E402
 from domadapt_place.data import CSVPosesSource, VPRFolderSource, parse_vpr_name  # noqa: E402
 from domadapt_place.synthetic import THERMAL_COUNTS, RouteWorld, SyntheticRouteSource  # noqa: E402
 
-TINY = {"route_length": 60.0, "ref_spacing": 3.0, "query_spacing": 2.5, "image_size": [32, 48]}
+TINY = {"route_length": 60.0, "ref_spacing": 3.0, "query_spacing": 2.5, "image_size": [32, 48], "version": "v1"}
 
 
 def config(**options):
