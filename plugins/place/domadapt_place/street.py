@@ -71,7 +71,7 @@ class StreetOptions:
     query_lane: float = 3.2
     query_height: float = 0.3
     query_yaw: float = 6.0
-    thermal_scale: float = 0.5
+    thermal_scale: float = 0.35
     agc_lag: float = 0.7
 
 

@@ -559,7 +559,7 @@ class SyntheticRouteSource(DataSource):
         query_lane: float = bounded(3.2, min=-3.0, max=8.0)
         query_height: float = bounded(0.3, min=-1.0, max=1.5)
         query_yaw: float = bounded(6.0, min=-20.0, max=20.0)
-        thermal_scale: float = bounded(0.5, min=0.1, max=1.0)
+        thermal_scale: float = bounded(0.35, min=0.1, max=1.0)
         agc_lag: float = bounded(0.7, min=0.0, max=0.99)
 
         def check(self) -> None:
