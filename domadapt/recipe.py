@@ -117,12 +117,25 @@ class TrainConfig:
         "weight decay shrinks towards zero otherwise slow every step (FDN's colored digits after 2,500 steps: 97 "
         "pairs/s, 425 with this on, on a 2-core AMX CPU; benchmarks/denormal.py); false: IEEE subnormals, as the recipes' reported "
         "figures were measured unless they set it")})
+    val_fraction: float = bounded(0.0, min=0.0, max=0.5, doc=(
+        "the share of each domain's train split held out for the learner's validation criterion (the last images "
+        "of the split; 0: none). The criterion is the weighted sum, over those images, of the generator terms of "
+        "every loss that trains no discriminator and keeps no state (cycle, domain, SSIM discrepancy, triplet, "
+        "identity, reconstruction: the adversarial terms are left out, as a GAN's own loss says little about "
+        "convergence), lower is better; each validation writes a val record to metrics.jsonl"))
+    validate_every: int = bounded(1, min=1, doc="epochs between validations (with val_fraction)")
+    patience: int = bounded(0, min=0, doc=(
+        "with val_fraction, stop once the criterion has not improved for this many validations (0: train every "
+        "epoch); a stopped run is finished: --resume does not continue it"))
     report: bool = True
     loggers: list[Literal["jsonl", "tensorboard"]] = field(default_factory=lambda: ["jsonl"])
 
     def check(self) -> None:
         if self.decay_epochs > self.epochs:
             raise ValueError(f"decay_epochs {self.decay_epochs} is larger than epochs {self.epochs}")
+        if self.patience and not self.val_fraction:
+            raise ValueError(f"patience {self.patience} needs a held-out share of the train split; set val_fraction "
+                             f"(now 0)")
         self._check_loggers()
 
     def _check_loggers(self) -> None:

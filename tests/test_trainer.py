@@ -394,3 +394,73 @@ def test_the_trainer_flushes_subnormals_on_the_cpu_when_told_to(tmp_path):
             assert torch.tensor([tiny]).item() == 0.0
     finally:
         torch.set_flush_denormal(False)
+
+
+# ------------------------------------------------------------------------------------ the held-out criterion
+
+
+def _records(run_dir: Path) -> tuple[list[dict], list[dict]]:
+    """(training records, validation records) of metrics.jsonl."""
+    lines = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return [r for r in lines if "val_criterion" not in r], [r for r in lines if "val_criterion" in r]
+
+
+def _held_out_data(**train) -> dict:
+    data = tiny_recipe_data()
+    data["train"] = {**data["train"], "epochs": 3, "decay_epochs": 1, "val_fraction": 0.25, **train}
+    return data
+
+
+def test_validation_holds_out_the_last_images_and_leaves_training_as_it_was(tmp_path):
+    checked, _ = _train(tmp_path, "checked", _held_out_data())
+    unchecked, _ = _train(tmp_path, "unchecked", _held_out_data(validate_every=10))  # never validates
+    assert checked.steps_per_epoch == 4  # 12 images a domain, the last 3 held out: 9 // batch 2
+    a, val = _records(tmp_path / "checked")
+    b, none = _records(tmp_path / "unchecked")
+    assert none == [] and [v["epoch"] for v in val] == [1, 2, 3] and [v["step"] for v in val] == [4, 8, 12]
+    assert a == [{**r, "pairs_per_s": a[i]["pairs_per_s"]} for i, r in enumerate(b)]  # same losses, step by step
+    for v in val:  # the criterion is the weighted sum of the non-adversarial terms
+        weights = {"cycle": 10.0, "domain": 1.0, "ssim_disc": 0.1, "triplet_divs": 0.1}
+        total = sum(weights[k[len("val_"):].rsplit("_", 1)[0]] * x  # val_<loss>_<direction>
+                    for k, x in v.items() if k.startswith("val_") and k != "val_criterion")
+        assert v["val_criterion"] == pytest.approx(total, rel=1e-6)
+        assert not any("adversarial" in k for k in v)
+    state = load_checkpoint(tmp_path / "checked" / "checkpoints" / "last.pt")["validation"]
+    assert [c[2] for c in state["curve"]] == pytest.approx([v["val_criterion"] for v in val])
+    assert state["stopped"] is None
+
+
+def test_validation_survives_an_interruption_exactly(tmp_path):
+    _, full = _train(tmp_path, "full", _held_out_data())
+    _train(tmp_path, "part", _held_out_data(), stop_at_step=6)
+    _train(tmp_path, "part", _held_out_data(), resume=True)
+    expected = _records(full)[1]
+    got = _records(tmp_path / "part")[1]
+    assert [v["epoch"] for v in got] == [1, 2, 3]
+    for e, g in zip(expected, got):
+        assert g == pytest.approx(e, rel=1e-6, abs=1e-7)
+
+
+def test_patience_stops_the_run_and_a_resume_does_not_continue_it(tmp_path, monkeypatch):
+    scripted = iter([3.0, 2.0, 2.5, 2.4, 1.0])
+
+    def fake_validate(self, method, losses):
+        return {"val_criterion": next(scripted)}
+
+    monkeypatch.setattr(Trainer, "_validate", fake_validate)
+    lines: list[str] = []
+    trainer, run = _train(tmp_path, "stop", _held_out_data(epochs=5, decay_epochs=1, patience=2), log=lines.append)
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert state["step"] == 16 and state["finished"]  # epoch 4 of 5: no gain in epochs 3 and 4 over epoch 2
+    assert state["validation"]["best_epoch"] == 2 and state["validation"]["stopped"] == 4
+    assert any("stopped after epoch 4 of 5" in line and "2 validation(s)" in line for line in lines)
+    again: list[str] = []
+    _train(tmp_path, "stop", _held_out_data(epochs=5, decay_epochs=1, patience=2), resume=True, log=again.append)
+    assert any("nothing left to train" in line for line in again)
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 16
+
+
+def test_patience_without_a_held_out_share_is_refused():
+    from domadapt.errors import RecipeError
+    with pytest.raises(RecipeError, match="patience 2 needs a held-out share of the train split; set val_fraction"):
+        parse_recipe(_held_out_data(val_fraction=0.0, patience=2))

@@ -40,7 +40,7 @@ from torch.utils.data import DataLoader, Subset
 
 from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
-from ..errors import CheckpointError, Interrupted, TrainingError
+from ..errors import CheckpointError, DataError, Interrupted, TrainingError
 from ..recipe import Recipe, dump_recipe
 from .checkpoint import load_checkpoint, previous_path, rng_state, save_checkpoint, set_rng_state
 from .loggers import RunLoggers
@@ -243,12 +243,86 @@ class Trainer:
         per_step = cfg.batch_size * self.world
         length = cfg.steps_per_epoch * per_step if cfg.steps_per_epoch else None
         transforms = [spec.cls(spec.config) for spec in r.augment]
+        self.held_out = None
+        if cfg.val_fraction:
+            domains, held = self._hold_out(domains)
+            # Validation pairs: the held-out images at the recipe's size, centre crops of the same resize (the
+            # crop is drawn from the pairs' own generator, fixed by the seed), no flips and no augmentations.
+            self.held_out = UnalignedPairs(held[0], held[1], r.data.image_size, r.data.load_size, False,
+                                           r.data.channels, r.seed, None, r.data.interpolation, more=held[2:],
+                                           step_size=cfg.batch_size)
+            self.held_out.set_epoch(0)
         pairs = UnalignedPairs(domains[0], domains[1], r.data.image_size, r.data.load_size, r.data.flip,
                                r.data.channels, r.seed, length, r.data.interpolation, more=domains[2:],
                                step_size=per_step, transforms=transforms)
         # Whole steps only: every process takes the same number of batches.
         self.steps_per_epoch = max(1, len(pairs) // per_step)
         return pairs
+
+    def _hold_out(self, domains: list) -> tuple[list, list]:
+        """Each domain's train split cut in two: its first images train, its last ``train.val_fraction`` validate."""
+        cfg, names = self.recipe.train, self.recipe.domain_names
+        train, held = [], []
+        for name, d in zip(names, domains):
+            n = len(d)
+            k = max(1, round(cfg.val_fraction * n))
+            if n - k < 1:
+                raise DataError(f"domain {name!r} has {n} train image(s): holding out {k} for validation "
+                                f"(train.val_fraction {cfg.val_fraction}) leaves none to train on")
+            train.append(Subset(d, range(n - k)))
+            held.append(Subset(d, range(n - k, n)))
+        return train, held
+
+    @torch.no_grad()
+    def _validate(self, method: nn.Module, losses) -> dict[str, float]:
+        """The held-out criterion and its terms (each averaged over the held-out pairs), the method left as it
+        was; the random state of the run is not touched (a validation draws nothing from it)."""
+        names = self.recipe.domain_names
+        scored = [(n, w, l) for n, w, l in losses if not l.uses_discriminators and not l.extra_state_dict()]
+        saved = rng_state()
+        was_training = method.training
+        method.eval()
+        sums: dict[str, float] = {}
+        total, count = 0.0, 0
+        try:
+            loader = DataLoader(self.held_out, batch_size=self.recipe.train.batch_size, shuffle=False)
+            for x_a, x_b, pair in loader:
+                x_a, x_b = self._to_device(x_a), self._to_device(x_b)
+                domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
+                ctx = method.context(x_a, x_b, domains)
+                n = x_a.shape[0]
+                with self.precision.autocast():
+                    for name, weight, loss in scored:
+                        for direction, value in loss(ctx).items():
+                            v = float(value.float())
+                            sums[f"val_{name}_{direction}"] = sums.get(f"val_{name}_{direction}", 0.0) + v * n
+                            total += weight * v * n
+                count += n
+                del ctx
+        finally:
+            method.train(was_training)
+            set_rng_state(saved)
+        return {"val_criterion": total / max(count, 1), **{k: v / max(count, 1) for k, v in sums.items()}}
+
+    def _after_validation(self, epoch: int, step: int, record: dict[str, float]) -> bool:
+        """Keep the curve and the best epoch; True when ``train.patience`` says stop."""
+        v = self.validation
+        value = record["val_criterion"]
+        v["curve"].append([epoch, step, value])
+        if v["best"] is None or value < v["best"]:
+            v["best"], v["best_epoch"] = value, epoch
+        stale = sum(1 for e, _, _ in v["curve"] if e > v["best_epoch"])
+        patience = self.recipe.train.patience
+        stop = bool(patience) and stale >= patience
+        if self.rank == 0:
+            self.log(f"validation after epoch {epoch}: held-out criterion {value:.4f} (best {v['best']:.4f} at "
+                     f"epoch {v['best_epoch']})")
+            if stop:
+                self.log(f"stopped after epoch {epoch} of {self.recipe.train.epochs}: the held-out criterion has "
+                         f"not improved for {patience} validation(s) (train.patience)")
+        if stop:
+            v["stopped"] = epoch
+        return stop
 
     def _loader(self, pairs: UnalignedPairs, epoch: int, start_step: int) -> DataLoader:
         pairs.set_epoch(epoch)
@@ -308,8 +382,14 @@ class Trainer:
         scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
         scaler_d = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
         step = 0
+        self.validation = {"curve": [], "best": None, "best_epoch": None, "stopped": None}
         if self.resume:
             step = self._restore(method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
+        if self.validation["stopped"] is not None:
+            if self.rank == 0:
+                self.log(f"the run stopped after epoch {self.validation['stopped']} on its held-out criterion "
+                         f"(train.patience); nothing left to train")
+            return method.eval()
         run_g, run_d = gen_step, disc_step
         if self.world > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
@@ -393,13 +473,22 @@ class Trainer:
                     else:
                         progress.update(step)
                     end_of_epoch = step % self.steps_per_epoch == 0
+                    stop_early = False
                     if end_of_epoch:
                         sched_g.step()
                         if sched_d:
                             sched_d.step()
+                        if self.held_out is not None and (epoch + 1) % cfg.validate_every == 0:
+                            record = self._validate(method, losses)
+                            stop_early = self._after_validation(epoch + 1, step, record)
+                            record = {"step": step, "epoch": epoch + 1, **record}
+                            if writer:
+                                with open(self.run_dir / "metrics.jsonl", "a") as fh:
+                                    fh.write(json.dumps(record) + "\n")
+                            loggers.scalars(step, record)
                     saved = step % cfg.checkpoint_every == 0 or end_of_epoch
                     if saved:
-                        self.save(step, finished=step == total_steps)
+                        self.save(step, finished=step == total_steps or stop_early)
                     signum = self._stop_signal()
                     if signum is not None:
                         if not saved:
@@ -409,8 +498,13 @@ class Trainer:
                                           f"{self.checkpoint_path} written (continue with --resume)", signum)
                     if end_of_epoch or step == self.stop_at_step:
                         break
-                if step == self.stop_at_step:
+                if step == self.stop_at_step or self.validation["stopped"] is not None:
                     break
+        if writer and self.held_out is not None and self.validation["stopped"] is None and step == total_steps:
+            v = self.validation
+            if v["best_epoch"] is not None and v["best_epoch"] == v["curve"][-1][0]:
+                self.log(f"the budget of {cfg.epochs} epochs ended with the held-out criterion still improving "
+                         f"(best {v['best']:.4f} at the last validation, epoch {v['best_epoch']})")
         if self.world > 1:
             dist.barrier()
             if self._owns_process_group:
@@ -492,6 +586,7 @@ class Trainer:
                             for name, _, loss in losses if (params := trainable_loss_parameters(loss))},
             "rng": own["rng"],
             "schedule": {"epochs": self.recipe.train.epochs, "decay_epochs": self.recipe.train.decay_epochs},
+            "validation": self.validation,
         }
         if ranks is not None:
             state["ranks"] = ranks
@@ -566,6 +661,10 @@ class Trainer:
             with torch.no_grad():
                 for k, p in params.items():
                     p.copy_(saved[k])
+        saved_validation = state.get("validation") or {}
+        for key in self.validation:
+            if key in saved_validation:
+                self.validation[key] = saved_validation[key]
         self._resume_schedule(state.get("schedule"), step, [s for s in (sched_g, sched_d) if s])
         set_rng_state(own["rng"])
         return step

@@ -118,7 +118,14 @@ class SegmentationTask(Task):
                 them: every head then learns from the same inputs (encoded once) and the rows are keyed
                 ``net:protocol``, as Table II shows MFNet and SegNet one above the other.
             protocols: which protocols to run, in the table's order.
-            epochs: training epochs of each head (the MFNet code: 100).
+            epochs: training epochs of each head (the MFNet code: 100); with ``patience`` the most it may run.
+            val_fraction: the share of the train split held out as each head's validation set (the last images
+                of the split; 0: none, every image trains the head). Heads then keep the weights of the epoch with
+                the best held-out mIoU, and the run records the curve (``details``: per head ``curve``,
+                ``best_epoch``, ``stopped``). The held-out images come from the domain the head learns from (for
+                ``source_only`` and ``adapted`` the labelled source), never from a test split.
+            patience: with ``val_fraction``, stop a head once its held-out mIoU has not improved for this many
+                epochs (0: run every epoch).
             batch_size: head training batch size (the MFNet code: 8; the last partial batch is dropped, as there).
             optimizer: ``sgd`` (the MFNet code's, with ``momentum``) or ``adam``.
             lr, lr_decay: the learning rate of the first epoch and its factor per epoch (0.01 and 0.95).
@@ -152,6 +159,8 @@ class SegmentationTask(Task):
         net: str | list[str] = "mfnet"
         protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
         epochs: int = bounded(100, min=1)
+        val_fraction: float = bounded(0.0, min=0.0, max=0.5)
+        patience: int = bounded(0, min=0)
         batch_size: int = bounded(8, min=1)
         optimizer: Literal["sgd", "adam"] = "sgd"
         lr: float = bounded(0.01, min=0.0, min_exclusive=True)
@@ -182,6 +191,9 @@ class SegmentationTask(Task):
                 raise ValueError(f"protocols {self.protocols!r} name a protocol twice")
             if not self.test_splits or len(set(self.test_splits)) != len(self.test_splits):
                 raise ValueError(f"test_splits {self.test_splits!r} must name at least one split, each once")
+            if self.patience and not self.val_fraction:
+                raise ValueError(f"patience {self.patience} needs a held-out share of the train split; set "
+                                 f"val_fraction (now 0)")
             if self.train_split in self.test_splits:
                 raise ValueError(f"train_split {self.train_split!r} is also in test_splits; a head is never "
                                  f"scored on the images it learned from")
@@ -317,15 +329,49 @@ class SegmentationTask(Task):
             return env.precision
         return None
 
+    def _held_out(self, protocol: str, n: int) -> int:
+        """How many of the ``n`` training images ``val_fraction`` holds out (the last ones)."""
+        cfg = self.config
+        if not cfg.val_fraction:
+            return 0
+        held = max(1, round(cfg.val_fraction * n))
+        if n - held < cfg.batch_size:
+            raise DataError(f"protocol {protocol!r}: {n} training images; holding out {held} (task.val_fraction "
+                            f"{cfg.val_fraction}) leaves {n - held}, fewer than task.batch_size {cfg.batch_size}")
+        return held
+
+    @torch.no_grad()
+    def _held_out_miou(self, env: TaskEnv, head: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
+                       num_classes: int) -> float:
+        """The head's mIoU (percent, the task's convention) on held-out training images ``x`` / ``y``."""
+        device = torch.device(env.device)
+        precision = self._precision(env)
+        layout = torch.channels_last if precision is not None else torch.contiguous_format
+        autocast = precision.autocast if precision is not None else contextlib.nullcontext
+        head.eval()
+        total = torch.zeros(num_classes, num_classes, dtype=torch.long)
+        for xs, ys in zip(x.split(self.config.encode_batch), y.split(self.config.encode_batch)):
+            with autocast():
+                logits = head(xs.to(device).float().contiguous(memory_format=layout))
+            pred = logits.argmax(1).cpu()
+            for j in range(pred.shape[0]):
+                total += M.confusion_matrix(pred[j], ys[j].long(), num_classes)
+        miou = M.segmentation_scores(total, self.config.convention)["miou"]
+        return 0.0 if miou is None else 100.0 * miou
+
     def _fit(self, env: TaskEnv, net: str, protocol: str, data: _Set, num_classes: int, seed: int
-             ) -> torch.nn.Module:
+             ) -> tuple[torch.nn.Module, dict[str, Any]]:
+        """Train one head; returns it and what its training recorded (``epochs`` run; with a held-out share the
+        ``curve`` of (epoch, mean training loss, held-out mIoU), ``best_epoch`` and why it ``stopped``)."""
         cfg = self.config
         device = torch.device(env.device)
         precision = self._precision(env)
         layout = torch.channels_last if precision is not None else torch.contiguous_format
         autocast = precision.autocast if precision is not None else contextlib.nullcontext
         scaler = torch.amp.GradScaler(device.type, enabled=precision is not None and precision.uses_scaler)
-        n = data.x.shape[0]
+        total_n = data.x.shape[0]
+        held = self._held_out(protocol, total_n)
+        n = total_n - held
         if n < cfg.batch_size:
             raise DataError(f"protocol {protocol!r}: {n} training images, fewer than task.batch_size "
                             f"{cfg.batch_size} (the last partial batch is dropped)")
@@ -342,12 +388,16 @@ class SegmentationTask(Task):
             opt = make_adam(head.parameters(), cfg.lr, (0.9, 0.999), device, weight_decay=cfg.weight_decay)
         title = f"{net} head ({protocol})" if cfg.repeats == 1 else f"{net} head ({protocol}, seed {seed})"
         progress = env.progress(title, cfg.epochs * per_epoch) if env.progress else None
+        info: dict[str, Any] = {"epochs": 0, "train_images": n, "held_out_images": held}
+        curve: list[list[float]] = []
+        best, best_epoch, best_state = -math.inf, 0, None
         with (progress if progress is not None else contextlib.nullcontext()) as bar:
             for epoch in range(cfg.epochs):
                 for group in opt.param_groups:
                     group["lr"] = cfg.lr * cfg.lr_decay ** epoch
                 head.train()
                 order = torch.randperm(n, generator=shuffle)[: per_epoch * cfg.batch_size]
+                loss_sum = torch.zeros((), dtype=torch.float64)
                 for idx in order.split(cfg.batch_size):
                     xs, ys = [], []
                     for i in idx.tolist():
@@ -370,10 +420,30 @@ class SegmentationTask(Task):
                     scaler.scale(loss).backward()
                     scaler.step(opt)
                     scaler.update()
+                    loss_sum += loss.detach().double().cpu()
                     if bar is not None:
                         bar.advance()
-        head.eval()  # the last epoch's head is scored: no model selection on a test split
-        return head
+                info["epochs"] = epoch + 1
+                if not held:
+                    continue
+                score = self._held_out_miou(env, head, data.x[n:], data.y[n:], num_classes)
+                curve.append([epoch + 1, round(float(loss_sum) / per_epoch, 5), round(score, 3)])
+                if score > best:
+                    best, best_epoch = score, epoch + 1
+                    best_state = {k: v.detach().clone() for k, v in head.state_dict().items()}
+                elif cfg.patience and epoch + 1 - best_epoch >= cfg.patience:
+                    break
+        if held:
+            stopped = "patience" if info["epochs"] < cfg.epochs else "budget"
+            info.update(curve=curve, best_epoch=best_epoch, best_held_out_miou=best, stopped=stopped)
+            head.load_state_dict(best_state)
+            why = (f"no gain for {cfg.patience} epochs" if stopped == "patience"
+                   else f"the budget of {cfg.epochs} epochs reached"
+                   + (", still improving" if cfg.epochs - best_epoch < max(cfg.patience, 1) else ""))
+            env.log(f"{title}: best held-out mIoU {best:.1f} at epoch {best_epoch} of {info['epochs']} "
+                    f"({held} held-out images); stopped: {why}")
+        head.eval()  # scored as the held-out criterion chose it (or the last epoch): no test split selects
+        return head, info
 
     def _inference_path(self, env: TaskEnv) -> str:
         """The line ``run`` logs once: how this package's heads are scored here, and why."""
@@ -513,9 +583,9 @@ class SegmentationTask(Task):
                     # fork_rng: seeding a head must not change the random state of the caller (the core's run).
                     with self._head_seed(env):
                         t1 = time.perf_counter()
-                        head = self._fit(env, net, protocol, data, k, seed)
+                        head, fitted = self._fit(env, net, protocol, data, k, seed)
                         per_head: dict[str, Any] = {"seed": seed, "train_seconds": time.perf_counter() - t1,
-                                                    "splits": {}}
+                                                    **fitted, "splits": {}}
                         for split, dataset in tests.items():
                             where = self._where(env.target, split, "B")
                             first = r == 0 and net == cfg.nets[0]

@@ -185,6 +185,8 @@ def test_cli_eval_task_segmentation(mdi_run, tmp_path):
     ({"test_splits": ["train"]}, "train_split 'train' is also in test_splits"),
     ({"encode_size": "full"}, "encode_size 'full'"),
     ({"convention": "voc"}, "convention"),
+    ({"patience": 3}, "patience 3 needs a held-out share of the train split; set val_fraction"),
+    ({"val_fraction": 0.6}, "val_fraction"),
 ])
 def test_bad_task_options_stop_before_the_run_directory(tmp_path, task, fragment):
     with pytest.raises(RecipeError, match=fragment):
@@ -203,6 +205,34 @@ def test_a_source_without_masks_is_one_line(tmp_path):
 def test_a_split_the_source_lacks_is_named(tmp_path):
     with pytest.raises(RecipeError, match=r"has no split 'test_dusk'"):
         quiet_fit(recipe({"test_splits": ["test", "test_dusk"]}), tmp_path / "r")
+
+
+def test_a_held_out_share_selects_the_best_epoch_and_records_the_curve(tmp_path):
+    lines: list[str] = []
+    result = fit(parse_recipe(recipe({"protocols": ["target_only"], "test_splits": ["test"], "epochs": 5,
+                                      "val_fraction": 0.25, "patience": 2})),
+                 tmp_path / "r", show_progress=False, log=lines.append)
+    head = result.task.details["results"]["mfnet"]["target_only"]["heads"][0]
+    assert (head["train_images"], head["held_out_images"]) == (6, 2)  # 8 train scenes, the last 2 held out
+    curve = head["curve"]
+    assert [c[0] for c in curve] == list(range(1, head["epochs"] + 1))
+    scores = [c[2] for c in curve]
+    assert head["best_held_out_miou"] == pytest.approx(max(scores), abs=1e-3)
+    assert scores[head["best_epoch"] - 1] == max(scores) and max(scores) not in scores[: head["best_epoch"] - 1]
+    if head["stopped"] == "patience":
+        assert head["epochs"] - head["best_epoch"] == 2 and head["epochs"] < 5
+    else:
+        assert head["epochs"] == 5 and head["stopped"] == "budget"
+    said = [line for line in lines if "best held-out mIoU" in line]
+    assert len(said) == 1 and f"at epoch {head['best_epoch']} of {head['epochs']}" in said[0]
+
+
+def test_a_held_out_share_that_leaves_less_than_a_batch_is_one_line(tmp_path):
+    with pytest.raises(DataError, match=r"holding out 2 \(task.val_fraction 0.25\) leaves 6, fewer than "
+                                        r"task.batch_size 8"):
+        quiet_fit(recipe({"protocols": ["target_only"], "test_splits": ["test"], "val_fraction": 0.25,
+                          "batch_size": 8}),
+                  tmp_path / "r")
 
 
 # ------------------------------------------------------------------------------------------------- the crop
