@@ -215,7 +215,10 @@ def study(
             table.add_column(col)
         notes = []
         for r in plan_study(s, out):
-            table.add_row(r.variant, str(r.seed), str(r.run_dir), r.state if r.variant in chosen else "not selected")
+            state = r.state if r.variant in chosen else "not selected"
+            if r.variant not in chosen and not selected and not s.variant(r.variant).default:
+                state = f"not run by default (--only {r.variant})"
+            table.add_row(r.variant, str(r.seed), str(r.run_dir), state)
             if r.detail:
                 notes.append(r.detail)
         console.print(table)

@@ -52,6 +52,7 @@ class _TableFile:
 class _VariantFile:
     label: str | None = None
     set: list[str] | dict[str, Any] = field(default_factory=list)
+    default: bool = True
 
 
 @dataclass
@@ -67,11 +68,14 @@ class _StudyFile:
 
 @dataclass
 class Variant:
-    """One row group of the table: a name (its folder), a label (its row title) and a resolved recipe per seed."""
+    """One row group of the table: a name (its folder), a label (its row title) and a resolved recipe per seed;
+    ``default``: whether a study run without ``only`` runs it (false for a variant sized for another machine, such
+    as a paper's full schedule for a GPU, which runs only when named)."""
 
     name: str
     label: str
     recipes: dict[int, Recipe]
+    default: bool = True
 
 
 @dataclass
@@ -200,7 +204,7 @@ def load_study(path: str | Path, seeds: list[int] | None = None) -> Study:
                 raise RecipeError("the resolved recipe names no task, so its runs give no table row; add a "
                                   "'task' section to the recipe or to the variant's set", f"{key}.set", src)
             recipes[seed] = recipe
-        variants.append(Variant(name, label, recipes))
+        variants.append(Variant(name, label, recipes, default=spec.default))
     return Study(name=raw.name, title=raw.title, path=path, recipe_path=recipe_path, seeds=list(raw.seeds),
                  variants=variants, protocols=raw.table.protocols, metrics=raw.table.metrics,
                  decimals=raw.table.decimals, protocol_titles=dict(raw.table.protocol_titles))
@@ -234,14 +238,14 @@ def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:
 
 
 def select_variants(study: Study, only: list[str] | None) -> set[str]:
-    """The names of the variants ``only`` selects (all when it is empty).
+    """The names of the variants ``only`` selects (when it is empty, every variant not marked ``default: false``).
 
     Raises:
         RecipeError: for a name that is not one of the study's variants, listing them.
     """
     names = [v.name for v in study.variants]
     if not only:
-        return set(names)
+        return {v.name for v in study.variants if v.default}
     for item in only:
         if item not in names:
             raise RecipeError(f"unknown variant {item!r}; the study's variants: {', '.join(names)}", "--only")

@@ -262,3 +262,17 @@ def test_a_folder_holding_another_study_is_not_written_over(tmp_path):
     _fails(runner.invoke(app, ["study", str(_study(tmp_path, TWO_BY_TWO)), "--out", str(out), "-q"]),
            "'someone_else'", "--force")
     assert not (out / "few").exists()
+
+
+def test_a_variant_marked_not_default_runs_only_when_named(tmp_path):
+    _base(tmp_path)
+    body = dict(TWO_BY_TWO, seeds=[0], variants={
+        "cpu": {"label": "CPU schedule"},
+        "gpu": {"label": "GPU schedule", "set": ["task.keep=10"], "default": False}})
+    path, out = _study(tmp_path, body), tmp_path / "out"
+    listed = _ok(runner.invoke(app, ["study", str(path), "--out", str(out), "--dry-run"]))
+    assert "not run by" in listed.stdout and "todo" in listed.stdout  # the gpu row (wrapped), the cpu row
+    _ok(runner.invoke(app, ["study", str(path), "--out", str(out), "-q"]))
+    assert (out / "cpu" / "seed0" / "metrics.json").is_file() and not (out / "gpu").exists()
+    _ok(runner.invoke(app, ["study", str(path), "--out", str(out), "-q", "--only", "gpu"]))
+    assert (out / "gpu" / "seed0" / "metrics.json").is_file()
