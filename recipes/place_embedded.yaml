@@ -1,20 +1,24 @@
-# The embedded place recognition default: a synthetic multispectral route, offline, sized for a 2-core CPU.
+# The embedded place recognition default: version v2 of the synthetic multispectral route (the street,
+# calibrated on the raw baselines and frozen: docs/place_data.md), offline, sized for a 2-core CPU.
 # This is a stand-in for the MDI paper's KAIST protocol (recipes/place_kaist.yaml), not that protocol:
-#   source (A): the RGB reference pass of the synthetic route (scikit-image's photographs laid along a 400 m
-#               street, a camera with pose jitter; 300 frames per traversal);
-#   target (B): the thermal-like query pass of the same route at another time (grey levels remapped
-#               non-monotonically, lower resolution, blur, sensor noise, hot objects; 16-bit PNG; 400 frames).
+#   source (A): the RGB reference pass, driven by day in the lane by the facade (terraces of repeated house
+#               designs, trees, lamp posts, parked cars; 8-bit PNG);
+#   target (B): the thermal query pass after sunset, another drive (lane changes, camera higher and turned, its
+#               own speed), rendered from materials and temperatures through a thermal sensor model (16-bit PNG).
 # The invariance learner trains on the `train` traversal (no positions used); the task evaluates the `test`
 # traversal: every thermal query retrieves reference images, the position of the match is checked in metres.
-# The method and losses are the paper's (Eq. 6, lambdas 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets
-# and a short schedule. Nothing here was chosen by looking at the query pass's results.
+# The method and losses are the paper's (Eq. 6, lambdas 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets.
+# The schedule: the last 10 % of each domain's train traversal is held out, the learner validates on it after
+# every epoch (the weighted cycle, domain and SSIM terms: docs/recipes.md) and stops once that has not improved for
+# 3 validations, within 10 epochs (about 15 min per run on the 2-core AMD EPYC with AVX2, so that Table I's 18 runs
+# fit about 2 hours there). The README's command runs a reduced schedule of 4 epochs.
+# The paper's own schedule is the studies' `reference_schedule` variant (for a GPU).
+# Nothing here was chosen by looking at the query pass's results.
 name: place_embedded
 seed: 0
 data:
-  # version v1: the route docs/results.md's tables were measured on (v2, the calibrated street, is the source's
-  # default; its tables come with its own schedule, docs/place_data.md).
-  source: {name: synthetic_route, pass_name: database, version: v1}
-  target: {name: synthetic_route, pass_name: queries, version: v1}
+  source: {name: synthetic_route, pass_name: database, version: v2}
+  target: {name: synthetic_route, pass_name: queries, version: v2}
   image_size: [48, 64]
   load_size: [54, 72]
   flip: false            # a mirrored street is another street
@@ -34,14 +38,17 @@ losses:
   ssim_disc: {weight: 0.1}
   triplet_divs: {weight: 0.1, margin: 1.0}
 train:
-  epochs: 6
-  decay_epochs: 3
+  epochs: 10
+  decay_epochs: 5
   batch_size: 4
   lr: 2.0e-4
   beta1: 0.5
   device: auto
   precision: auto
   channels_last: true
+  val_fraction: 0.1
+  validate_every: 1
+  patience: 3
   checkpoint_every: 200
   sample_every: 200
   log_every: 25

@@ -1,21 +1,23 @@
 # FDN's place recognition protocol embedded: four appearance conditions of the synthetic route, offline, sized for
 # a 2-core CPU. A stand-in for Partitioned Nordland's four seasons (recipes/nordland_fdn.yaml), not that dataset:
-#   domains: the synthetic route's reference poses (scikit-image's photographs along a 400 m street, a camera
-#            with pose jitter; 300 frames per traversal) rendered by day (the route's RGB database pass itself),
-#            at dusk (warm cast, darker), at night (dim blue ambient, street-lamp pools, lit windows, sensor
-#            noise) and in snow (washed-out colours, low contrast, white pavement, grey sky, snowflakes). The
-#            conditions are frame-aligned: frame i is the same pose in every condition, as Nordland's seasons.
+#   domains: the reference poses of the synthetic route's version v2 (the street: terraces of repeated house
+#            designs, trees, lamp posts, parked cars; docs/place_data.md) rendered by day (the route's RGB
+#            database pass itself), at dusk (warm cast, softened shadows), at night (dim blue ambient, pools of
+#            lamp light, lit lamp heads and windows, a black sky) and in snow (washed-out walls, white roofs,
+#            canopies and car roofs, the ground covered but for wheel tracks, falling flakes). The conditions are
+#            frame-aligned: frame i is the same pose in every condition, as Nordland's seasons.
 #   train:   one FDN model over the four conditions (every step takes two of them at random) on the `train`
 #            traversal; the task evaluates the `test` traversal (the same street driven again, other poses).
 #   method:  FDN's place recognition nets at 128 x 128 (images resized, as the reference code does) with base
 #            width 16 instead of 64; the place code stays 64 x 8 x 8.
 #   losses:  the reference weights (reconstruction 1, appearance 0.003, place 0.01, LSGAN).
 #   train:   flip + four-corner perspective, Adam (0.9, 0.999), weight decay 1e-5, no schedule, as the reference;
-#            a short run for the budget: batch 8 (the reference's 16), 3 epochs (111 steps, about 2 minutes on one
-#            core), the learning rates raised to 2e-4 for the autoencoder and the discriminators (the reference's
+#            a short run for the budget: batch 8 (the reference's 16), at most 3 epochs, the learning rates raised to 2e-4 for the autoencoder and the discriminators (the reference's
 #            3e-6 / 1e-5 are for 200 epochs of ~20,000 frames). 2e-4 was chosen over 1e-3 on the train
 #            traversal (task.split: train, the 12 pairs of the four-condition model): accuracy within 3 frames
-#            51.8 % against 49.7 % on average.
+#            51.8 % against 49.7 % on average (on version v1). The last 10 % of each condition's train traversal
+#            is held out: the reconstruction error on it is validated after every epoch, and the run stops once
+#            it has not improved for 2 validations.
 #   task:    the place code flattened and L2-normalised, cosine retrieval, the top-1 correct within 3 frames,
 #            PR-AUC with the reference's 11-level smoothing, raw pixels (flattened, cosine) beside it.
 # Nothing here was chosen by looking at the test traversal's results (choices were made on the train traversal).
@@ -23,11 +25,11 @@
 name: place_fdn_embedded
 seed: 0
 data:
-  domains:  # version v1: the route docs/results.md's Table 5 was measured on
-    day: {name: synthetic_route, pass_name: database, condition: day, version: v1}
-    dusk: {name: synthetic_route, pass_name: database, condition: dusk, version: v1}
-    night: {name: synthetic_route, pass_name: database, condition: night, version: v1}
-    snow: {name: synthetic_route, pass_name: database, condition: snow, version: v1}
+  domains:
+    day: {name: synthetic_route, pass_name: database, condition: day, version: v2}
+    dusk: {name: synthetic_route, pass_name: database, condition: dusk, version: v2}
+    night: {name: synthetic_route, pass_name: database, condition: night, version: v2}
+    snow: {name: synthetic_route, pass_name: database, condition: snow, version: v2}
   source: day             # the task's database (reference map)
   target: night           # the task's queries
   image_size: 128
@@ -57,6 +59,9 @@ train:
   critic_steps: 1
   device: auto
   precision: fp32
+  val_fraction: 0.1
+  validate_every: 1
+  patience: 2
   checkpoint_every: 200
   sample_every: 200
   log_every: 25

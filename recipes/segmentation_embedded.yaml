@@ -5,8 +5,14 @@
 # The invariance learner trains on random crops of the train scenes (no labels used, domains sampled
 # independently); the segmentation heads train on the source train scenes at their native 96 x 128 and are scored
 # on the target test scenes (all, day, night). The method and losses are the paper's (Eq. 6, lambdas
-# 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets and a short schedule; the heads use the MFNet code's
-# schedule with fewer epochs. Nothing here was chosen by looking at the test scenes' results.
+# 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets; the heads use the MFNet code's optimiser and decay.
+# The schedule (sized on the 2-core AMD EPYC with AVX2 for Table II's 30 trainings, docs/segmentation_data.md):
+# the learner holds out the last 10 % of each domain's train scenes, validates its weighted cycle, domain and SSIM
+# terms after every epoch and stops once they have not improved for 2 validations, within 6 epochs; each head
+# holds out the last 20 % of its train scenes and keeps the epoch of best held-out mIoU, stopping once that has
+# not improved for 4 epochs, within 12. The README's command runs a reduced schedule (3 learner epochs, 8 head
+# epochs). Tables measured before this schedule (8 learner epochs, 25 head epochs, no held-out part) are in
+# docs/results.md with their commit. Nothing here was chosen by looking at the test scenes' results.
 name: segmentation_embedded
 seed: 0
 data:
@@ -31,14 +37,17 @@ losses:
   ssim_disc: {weight: 0.1}
   triplet_divs: {weight: 0.1, margin: 1.0}
 train:
-  epochs: 8
-  decay_epochs: 4
+  epochs: 6
+  decay_epochs: 3
   batch_size: 4
   lr: 2.0e-4
   beta1: 0.5
   device: auto
   precision: auto
   channels_last: true
+  val_fraction: 0.1
+  validate_every: 1
+  patience: 2
   checkpoint_every: 200
   sample_every: 200
   log_every: 25
@@ -46,7 +55,9 @@ task:
   name: segmentation
   net: mfnet
   protocols: [source_only, adapted, target_only]
-  epochs: 25
+  epochs: 12
+  val_fraction: 0.2
+  patience: 4
   batch_size: 8
   lr: 0.01
   lr_decay: 0.95

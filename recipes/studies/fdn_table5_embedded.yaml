@@ -1,13 +1,16 @@
 # FDN's two-domain against four-domain comparison (recipes/studies/fdn_table5.yaml) embedded: four appearance
-# conditions of the synthetic route (day, dusk, night, snow; frame-aligned renderings of the same reference poses,
-# a stand-in for Nordland's seasons, not that dataset), sized for a 2-core CPU (recipes/place_fdn_embedded.yaml:
-# FDN at 128 x 128 with base width 16, a few minutes per run).
+# conditions of the synthetic route's version v2 (day, dusk, night, snow; frame-aligned renderings of the same
+# reference poses, a stand-in for Nordland's seasons, not that dataset), sized for a 2-core CPU
+# (recipes/place_fdn_embedded.yaml: FDN at 128 x 128 with base width 16, at most 3 epochs, stopped by its held-out
+# reconstruction error).
 # Pairs: the 12 ordered (database, query) pairs of the four conditions. One two-domain model per unordered pair
 # (6 models; FDN's losses treat the two domains alike), each evaluated with either condition as the database; the
 # one four-condition model evaluated on all 12 pairs in the same run (task.pairs), with raw pixels (flattened,
 # cosine) beside it. Every setting was fixed before the test traversal was scored.
 # Side by side: python -m domadapt_place.side_by_side runs/fdn_table5_embedded/study.json (plugins/place/README.md)
-# 21 runs of about 2.5 minutes each on one core (train.threads=1 below).
+# 21 runs on one core each (train.threads=1 below). v1's table: fdn_table5_embedded_v1.yaml. `reference_schedule`
+# (not run by default: --only reference_schedule) is the four-condition model with the reference code's widths
+# and schedule, for a GPU.
 # Run: domadapt study recipes/studies/fdn_table5_embedded.yaml
 name: fdn_table5_embedded
 recipe: ../place_fdn_embedded.yaml
@@ -18,7 +21,7 @@ variants:
   day_dusk:
     label: "2 conditions: day + dusk"
     set:
-      data.domains: {day: &day {name: synthetic_route, pass_name: database, condition: day, version: v1}, dusk: &dusk {name: synthetic_route, pass_name: database, condition: dusk, version: v1}}
+      data.domains: {day: &day {name: synthetic_route, pass_name: database, condition: day, version: v2}, dusk: &dusk {name: synthetic_route, pass_name: database, condition: dusk, version: v2}}
       data.source: day
       data.target: dusk
       task.protocols: [adapted]
@@ -26,7 +29,7 @@ variants:
   day_night:
     label: "2 conditions: day + night"
     set:
-      data.domains: {day: *day, night: &night {name: synthetic_route, pass_name: database, condition: night, version: v1}}
+      data.domains: {day: *day, night: &night {name: synthetic_route, pass_name: database, condition: night, version: v2}}
       data.source: day
       data.target: night
       task.protocols: [adapted]
@@ -34,7 +37,7 @@ variants:
   day_snow:
     label: "2 conditions: day + snow"
     set:
-      data.domains: {day: *day, snow: &snow {name: synthetic_route, pass_name: database, condition: snow, version: v1}}
+      data.domains: {day: *day, snow: &snow {name: synthetic_route, pass_name: database, condition: snow, version: v2}}
       data.source: day
       data.target: snow
       task.protocols: [adapted]
@@ -66,6 +69,16 @@ variants:
   four_conditions:
     label: "4 conditions, one model"
     set:
+      task.pairs: [[day, dusk], [dusk, day], [day, night], [night, day], [day, snow], [snow, day], [dusk, night], [night, dusk], [dusk, snow], [snow, dusk], [night, snow], [snow, night]]
+  reference_schedule:
+    # The reference code's widths and schedule (recipes/nordland_fdn.yaml) for the four-condition model, for a GPU.
+    label: "4 conditions, one model, the reference's nets and schedule"
+    default: false
+    set:
+      method: {name: fdn, arch: pr, base: 64, place_channels: 64, appearance_dim: 8}
+      train: {epochs: 200, decay_epochs: 0, batch_size: 16, lr: 3.0e-6, beta1: 0.9, beta2: 0.999, weight_decay: 1.0e-5,
+              generator: {lr: 3.0e-6}, discriminator: {lr: 1.0e-5}, critic_steps: 1, device: auto, precision: fp32,
+              checkpoint_every: 2000, sample_every: 2000, log_every: 100}
       task.pairs: [[day, dusk], [dusk, day], [day, night], [night, day], [day, snow], [snow, day], [dusk, night], [night, dusk], [dusk, snow], [snow, dusk], [night, snow], [snow, night]]
 table:
   protocols: [raw_day_dusk, raw_dusk_day, raw_day_night, raw_night_day, raw_day_snow, raw_snow_day, raw_dusk_night, raw_night_dusk, raw_dusk_snow, raw_snow_dusk, raw_night_snow, raw_snow_night,

@@ -1,13 +1,19 @@
-# The MDI paper's Table I on the embedded synthetic multispectral route (a stand-in, not KAIST): retrieval-based
-# place recognition, RGB reference map / thermal-like queries and the reverse (both directions in every run).
+# The MDI paper's Table I on the embedded synthetic multispectral route, version v2 (the street, calibrated on the
+# raw baselines and frozen before any learner ran on it; a stand-in, not KAIST): retrieval-based place
+# recognition, RGB reference map / thermal queries and the reverse (both directions in every run).
 # Rows: DSIFT + BoW and DenseVLAD on raw images, NetVLAD trained on the reference pass, CycleGAN (queries
 # translated into the reference domain, DenseVLAD), MDI invariant images (DenseVLAD), FDN's place code (its own
 # descriptor, at 128 x 128).
-# Sized for a 2-core CPU; every setting was fixed before the query pass was scored.
-# Run: domadapt study recipes/studies/place_table1.yaml
+# The learners train until their held-out criterion (the last 10 % of each domain's train traversal) has not
+# improved for 3 validations, within the base recipe's 10 epochs (FDN: 2 validations within 3 epochs), sized so
+# that the 18 runs take about 2 hours on the 2-core AMD EPYC with AVX2. `reference_schedule` (not run by default:
+# --only reference_schedule) is MDI with the paper's nets and schedule (128 x 128, 64 filters, 9 blocks, batch 1,
+# 200 epochs of which the last 100 decay), for a GPU.
+# Every setting was fixed before the query pass was scored.
+# Run: domadapt study recipes/studies/place_table1.yaml       (v1's table: place_table1_v1.yaml)
 name: place_table1
 recipe: ../place_embedded.yaml
-title: "Table I (embedded synthetic route): top-N accuracy within d metres, %"
+title: "Table I (embedded synthetic route v2): top-N accuracy within d metres, %"
 seeds: [0, 1, 2]
 variants:
   bow_raw:
@@ -44,9 +50,23 @@ variants:
       losses: {reconstruction: {weight: 1.0, kind: l2}, appearance_compat: {weight: 0.003, mode: lsgan},
                place_domain: {weight: 0.01, mode: lsgan}}
       train: {epochs: 3, decay_epochs: 0, batch_size: 8, lr: 2.0e-4, beta1: 0.9, beta2: 0.999, weight_decay: 1.0e-5,
-              device: auto, precision: fp32, checkpoint_every: 200, sample_every: 200, log_every: 25}
+              device: auto, precision: fp32, val_fraction: 0.1, validate_every: 1, patience: 2,
+              checkpoint_every: 200, sample_every: 200, log_every: 25}
       task.protocols: [adapted]
       task.descriptor: {name: feature}
+      task.encode_size: 128
+  reference_schedule:
+    # The paper's settings (recipes/place_kaist.yaml) on the embedded route: about 250,000 steps, for a GPU.
+    label: "MDI + DenseVLAD, the paper's schedule"
+    default: false
+    set:
+      data.image_size: 128
+      data.load_size: 143
+      data.interpolation: bicubic
+      method: {name: mdi, ngf: 64, nef: 64, ndf: 64, n_blocks: 9, invariant_blocks: 9, n_layers_d: 3}
+      train: {epochs: 200, decay_epochs: 100, batch_size: 1, lr: 2.0e-4, beta1: 0.5, device: auto, precision: auto,
+              channels_last: true, checkpoint_every: 2000, sample_every: 2000, log_every: 100}
+      task.protocols: [adapted]
       task.encode_size: 128
 table:
   protocols: [raw_ab, adapted_ab, raw_ba, adapted_ba]

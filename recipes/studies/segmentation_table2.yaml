@@ -2,7 +2,9 @@
 # segmentation of thermal-like images by heads trained on labelled RGB, for MFNet and the narrow SegNet.
 # Rows: source only and target only (no invariance learner: the identity method), CycleGAN (heads trained on RGB
 # translated into thermal, scored on raw thermal), MDI (heads trained and scored on invariant images).
-# Sized for a 2-core CPU; every setting was fixed before the test scenes were scored.
+# The schedule is the base recipe's (held-out criteria for the learners and the heads; sized for a 2-core CPU);
+# `reference_schedule` (not run by default: --only reference_schedule) is MDI with the paper's nets and schedule
+# and heads of 100 epochs, for a GPU. Every setting was fixed before the test scenes were scored.
 # Run: domadapt study recipes/studies/segmentation_table2.yaml
 name: segmentation_table2
 recipe: ../segmentation_embedded.yaml
@@ -22,6 +24,18 @@ variants:
   mdi:
     label: "MDI"
     set: {task.protocols: [adapted]}
+  reference_schedule:
+    # The paper's settings (recipes/mfnet_segmentation.yaml) on the embedded scenes, for a GPU.
+    label: "MDI, the paper's schedule"
+    default: false
+    set:
+      method: {name: mdi, ngf: 64, nef: 64, ndf: 64, n_blocks: 9, invariant_blocks: 9, n_layers_d: 3}
+      train: {epochs: 200, decay_epochs: 100, batch_size: 1, lr: 2.0e-4, beta1: 0.5, device: auto, precision: auto,
+              channels_last: true, checkpoint_every: 2000, sample_every: 2000, log_every: 100}
+      task.protocols: [adapted]
+      task.epochs: 100
+      task.val_fraction: 0.0
+      task.patience: 0
 table:
   protocols: [mfnet:source_only, mfnet:adapted, mfnet:target_only, segnet:source_only, segnet:adapted,
               segnet:target_only, mfnet:source_only.night, mfnet:adapted.night, mfnet:target_only.night,
