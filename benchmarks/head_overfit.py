@@ -4,11 +4,12 @@
     python benchmarks/head_overfit.py --net mfnet --images 16 --steps 100
     python benchmarks/head_overfit.py --net segnet --activation leaky     # the MFNet code's first SegNet (slope 0.1)
     python benchmarks/head_overfit.py --net segnet --activation linear    # class scores without batch norm and ReLU
+    python benchmarks/head_overfit.py --net segnet --version v2 --size 96 128 --optimizer adam   # other scenes, Adam
 
 Prints numbers; asserts nothing. The first ``--images`` scenes of the synthetic driving scenes' train split
 (``--modality``, default thermal, repeated to three channels as the recipes do) are the whole training set; the
 head trains with the MFNet code's optimiser (SGD, learning rate 0.01, momentum 0.9, weight decay 5e-4; no decay,
-no augmentation) on random batches of 8 of them, one thread by default. Every ``--every`` steps it prints the
+no augmentation; ``--optimizer adam``: Adam at 0.001) on random batches of 8 of them, one thread by default. Every ``--every`` steps it prints the
 training loss of the batch and the recall (%) of each class over the same scenes in eval mode: a head that can
 learn the task drives every class's recall up here, where it has seen every pixel many times.
 
@@ -55,19 +56,32 @@ def main() -> None:
     p.add_argument("--modality", choices=["rgb", "thermal"], default="thermal")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--size", type=int, nargs=2, default=[96, 128], metavar=("H", "W"),
+                   help="the scenes' rendering size (the source's `size`), default 96 128")
+    p.add_argument("--version", default=None, help="the source's `version` (default: the source's default)")
+    p.add_argument("--optimizer", choices=["sgd", "adam"], default="sgd",
+                   help="sgd: the MFNet code's (momentum 0.9, weight decay 5e-4); adam: Adam without weight decay")
+    p.add_argument("--lr", type=float, default=None, help="learning rate (default: 0.01 for sgd, 0.001 for adam)")
     a = p.parse_args()
     from domadapt.hardware import cpu_summary
     print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    scenes = SyntheticDrivingSource(SyntheticDrivingSource.Config(modality=a.modality)).load("train")
+    scenes = SyntheticDrivingSource(SyntheticDrivingSource.Config(
+        modality=a.modality, size=list(a.size), **({"version": a.version} if a.version else {}))).load("train")
     x = torch.stack([scenes[i][0] for i in range(a.images)])
     y = torch.stack([scenes[i][1] for i in range(a.images)])
     if x.shape[1] == 1:
         x = x.expand(-1, 3, -1, -1).contiguous()
     head = build(a.net, a.activation)
-    opt = torch.optim.SGD(head.parameters(), lr=0.01, momentum=0.9, weight_decay=5e-4)
-    print(f"{a.net} ({a.activation}), {a.images} {a.modality} scenes of {tuple(x.shape[-2:])}, batch 8, "
+    if a.optimizer == "sgd":
+        lr = 0.01 if a.lr is None else a.lr
+        opt = torch.optim.SGD(head.parameters(), lr=lr, momentum=0.9, weight_decay=5e-4)
+    else:
+        lr = 0.001 if a.lr is None else a.lr
+        opt = torch.optim.Adam(head.parameters(), lr=lr)
+    print(f"{a.net} ({a.activation}), {a.images} {a.modality} scenes of {tuple(x.shape[-2:])} "
+          f"({scenes.description.split(', ')[-1]}), batch 8, {a.optimizer} lr {lr:g}, "
           f"{torch.get_num_threads()} thread(s)")
     print("step  loss   recall % per class: " + " ".join(CLASS_NAMES))
     start = time.perf_counter()

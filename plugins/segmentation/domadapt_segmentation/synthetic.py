@@ -48,7 +48,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -63,6 +63,8 @@ from .data import CLASS_NAMES, NUM_CLASSES, SPLITS, Modality, check_modality
 __all__ = ["SyntheticDrivingSource", "SyntheticDrivingScenes", "Scene", "render_scene", "render_mask",
            "scene_is_night", "DESCRIPTION", "NIGHT_SHARE"]
 
+VERSIONS = ("v1", "v2")
+V2_FOV = (40.0, 46.0)  # version v2's horizontal fields of view, degrees
 DESCRIPTION = "synthetic driving scenes (a stand-in for the MFNet dataset, not real sensor data)"
 NIGHT_SHARE = 0.48  # the share of night scenes in train / val (MFNet: 749 of 1,569)
 
@@ -150,12 +152,18 @@ class _Layout:
     a shading factor. Both renderings look the parts up; the mask is the parts' classes.
     """
 
-    def __init__(self, generator: np.random.Generator, size: tuple[int, int], night: bool):
+    def __init__(self, generator: np.random.Generator, size: tuple[int, int], night: bool,
+                 fov: tuple[float, float] | None = None):
+        """``fov``: the range of horizontal fields of view (degrees) the lens is drawn from, uniformly; ``None``
+        is version v1's lens, a focal length of 0.7-0.8 image widths drawn uniformly (64.0-71.1 degrees)."""
         rng = _Draws(generator)
         H, W = size
         self.H, self.W, self.night = H, W, night
         self.scale = W / 128.0
-        self.f = W * rng.uniform(0.7, 0.8)
+        if fov is None:
+            self.f = W * rng.uniform(0.7, 0.8)
+        else:  # the same single draw, so a scene's layout is the same under either lens
+            self.f = W / (2.0 * math.tan(math.radians(rng.uniform(*fov)) / 2.0))
         self.cx = W / 2 + rng.uniform(-0.03, 0.03) * W
         self.yh = H * rng.uniform(0.36, 0.46)
         self.cam_h = rng.uniform(1.3, 1.6)
@@ -1128,24 +1136,26 @@ def _rngs(seed: int, split: str, index: int):
 
 
 def render_scene(seed: int, split: str, index: int, size: tuple[int, int] = (96, 128), rgb: bool = True,
-                 thermal: bool = True) -> Scene:
+                 thermal: bool = True, fov: tuple[float, float] | None = None) -> Scene:
     """Scene ``index`` of ``split`` (``train``, ``val`` or ``test``), rendered at ``size`` (height, width).
 
     The layout, the RGB rendering and the thermal rendering each have their own random stream seeded from
     ``(seed, split, index)``, so a scene's RGB image is the same whether its thermal image is rendered or not.
+    ``fov``: the lens's range of horizontal fields of view in degrees (``None``: version v1's lens).
     """
     night = scene_is_night(seed, split, index)
     r_layout, r_rgb, r_thermal = _rngs(seed, split, index)
-    L = _Layout(r_layout, size, night)
+    L = _Layout(r_layout, size, night, fov)
     return Scene(mask=L.mask(), night=night,
                  rgb=render_rgb(L, r_rgb).transpose(2, 0, 1) if rgb else None,
                  thermal=render_thermal(L, r_thermal)[None] if thermal else None)
 
 
-def render_mask(seed: int, split: str, index: int, size: tuple[int, int] = (96, 128)) -> np.ndarray:
+def render_mask(seed: int, split: str, index: int, size: tuple[int, int] = (96, 128),
+                fov: tuple[float, float] | None = None) -> np.ndarray:
     """Only the label map (H, W) uint8 of a scene: its layout, without rendering."""
     r_layout, _, _ = _rngs(seed, split, index)
-    return _Layout(r_layout, size, scene_is_night(seed, split, index)).mask()
+    return _Layout(r_layout, size, scene_is_night(seed, split, index), fov).mask()
 
 
 # -------------------------------------------------------------------------------------------- the source
@@ -1163,10 +1173,11 @@ class SyntheticDrivingScenes(Dataset):
     """
 
     def __init__(self, seed: int, split: str, count: int, size: tuple[int, int], modality: str = "rgb",
-                 description: str = ""):
+                 description: str = "", fov: tuple[float, float] | None = None):
         """``count`` is the number of scenes of the split the scenes come from (``test`` for ``test_day`` and
-        ``test_night``: its even, respectively odd, indexes)."""
+        ``test_night``: its even, respectively odd, indexes). ``fov``: the lens (see :func:`render_scene`)."""
         self.seed, self.split, self.size, self.modality = int(seed), split, tuple(size), check_modality(modality)
+        self.fov = None if fov is None else (float(fov[0]), float(fov[1]))
         if split in ("test_day", "test_night"):
             self.base_split = "test"
             self.indexes = list(range(0 if split == "test_day" else 1, int(count), 2))
@@ -1193,17 +1204,17 @@ class SyntheticDrivingScenes(Dataset):
 
     def scene(self, i: int) -> Scene:
         """Item ``i`` rendered both ways (RGB and thermal) with its mask."""
-        return render_scene(self.seed, self.base_split, self._index(i), self.size)
+        return render_scene(self.seed, self.base_split, self._index(i), self.size, fov=self.fov)
 
     def target(self, i: int) -> torch.Tensor:
         """The mask of item ``i`` (int64, (H, W)) from the layout alone, without rendering."""
-        mask = render_mask(self.seed, self.base_split, self._index(i), self.size)
+        mask = render_mask(self.seed, self.base_split, self._index(i), self.size, self.fov)
         return torch.from_numpy(mask.astype(np.int64))
 
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         m = self.modality
         sc = render_scene(self.seed, self.base_split, self._index(i), self.size, rgb=m != "thermal",
-                          thermal=m != "rgb")
+                          thermal=m != "rgb", fov=self.fov)
         image = sc.thermal if m == "thermal" else sc.rgb if m == "rgb" else np.concatenate([sc.rgb, sc.thermal])
         return torch.from_numpy(np.ascontiguousarray(image, np.float32)), torch.from_numpy(sc.mask.astype(np.int64))
 
@@ -1227,6 +1238,12 @@ class SyntheticDrivingSource(DataSource):
             train: scenes in the train split (day and night mixed).
             val: scenes in the val split (day and night mixed).
             test: scenes in the test split: even indexes by day, odd by night (``test_day`` / ``test_night``).
+            version: ``v1`` (the default: the scenes every table of docs/results.md was measured on, a wide lens
+                of 64-71 degrees) or ``v2``, a candidate in calibration and not yet frozen (the same layouts seen
+                through a thermal camera's usual lens, the field of view drawn from ``fov``; no learner has run on
+                it; docs/segmentation_data.md).
+            fov: ``[low, high]`` horizontal field of view in degrees, drawn uniformly per scene (version ``v2``
+                only; default ``[40, 46]``).
         """
 
         modality: Modality = "rgb"
@@ -1235,9 +1252,19 @@ class SyntheticDrivingSource(DataSource):
         train: int = bounded(240, min=1, max=1_000_000)
         val: int = bounded(40, min=1, max=1_000_000)
         test: int = bounded(120, min=2, max=1_000_000)
+        version: Literal["v1", "v2"] = "v1"
+        fov: list[float] | None = None
 
         def check(self) -> None:
             check_modality(self.modality)
+            if self.version not in VERSIONS:
+                raise ValueError(f"version {self.version!r} is not one of {', '.join(VERSIONS)}")
+            if self.fov is not None:
+                if self.version == "v1":
+                    raise ValueError(f"fov {self.fov!r} applies to version v2 only (v1's lens is fixed: 64-71 "
+                                     "degrees); drop fov or set version: v2")
+                if len(self.fov) != 2 or not 5.0 <= self.fov[0] <= self.fov[1] <= 150.0:
+                    raise ValueError(f"fov {self.fov!r} must be [low, high] degrees with 5 <= low <= high <= 150")
             if len(self.size) != 2 or min(self.size) < 32 or max(self.size) > 4096:
                 raise ValueError(f"size {self.size!r} must be [height, width], each at least 32 (and at most 4096)")
             if self.seed < 0:
@@ -1245,6 +1272,12 @@ class SyntheticDrivingSource(DataSource):
             for name, low in (("train", 1), ("val", 1), ("test", 2)):
                 if getattr(self, name) < low:
                     raise ValueError(f"{name} {getattr(self, name)} must be at least {low}")
+
+        def lens(self) -> tuple[float, float] | None:
+            """The range of fields of view the scenes' lens is drawn from (``None``: version v1's lens)."""
+            if self.version == "v1":
+                return None
+            return tuple(float(v) for v in (self.fov if self.fov is not None else V2_FOV))
 
     description = DESCRIPTION
     num_classes = NUM_CLASSES
@@ -1268,9 +1301,10 @@ class SyntheticDrivingSource(DataSource):
         c.check()
         base = "test" if split.startswith("test") else split
         h, w = c.size
-        ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality)
+        ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality, fov=c.lens())
+        lens = "a 64-71 degree lens" if ds.fov is None else f"a {ds.fov[0]:g}-{ds.fov[1]:g} degree lens"
         ds.description = (f"{DESCRIPTION}: {split}, {len(ds)} scenes of {h}x{w} px (height x width), {c.modality}, "
-                          f"seed {c.seed}")
+                          f"seed {c.seed}, version {c.version} ({lens})")
         return ds
 
     def check(self, split: str) -> SyntheticDrivingScenes:

@@ -104,6 +104,21 @@ def test_every_class_appears_in_the_default_train_split():
     assert freq[1] == freq[1:].max()           # cars the most common object class
 
 
+def test_versions_share_the_layouts_and_differ_in_the_lens():
+    """v1 is the wide lens every table was measured on; v2 sees the same world through a 40-46 degree lens."""
+    v1, v2 = (source(version=v, **SMALL).load("train") for v in ("v1", "v2"))
+    assert SyntheticDrivingSource().config.version == "v1" and "version v2 (a 40-46 degree lens)" in v2.description
+    assert "version v1 (a 64-71 degree lens)" in source(**SMALL).load("val").description
+    assert v1.fov is None and v2.fov == (40.0, 46.0)
+    assert np.array_equal(v1[2][1].numpy(), render_scene(0, "train", 2, (48, 64)).mask)  # v1: the old renderer
+    assert not torch.equal(v1[2][0], v2[2][0])
+    assert [v1.is_night(i) for i in range(12)] == [v2.is_night(i) for i in range(12)]
+    cars = [np.mean([(ds.target(i) == 1).float().mean().item() for i in range(12)]) for ds in (v1, v2)]
+    assert cars[1] > 1.3 * cars[0]            # the narrower lens: the same cars over more pixels
+    wide = source(version="v2", fov=[64, 71], **SMALL).load("train")
+    assert wide.fov == (64.0, 71.0) and wide[0][0].shape == v2[0][0].shape
+
+
 def test_night_is_darker_in_rgb():
     s = source(modality="rgb")
     day, night = s.load("test_day"), s.load("test_night")
@@ -139,6 +154,8 @@ def test_the_renderings_differ_in_their_intensities():
 @pytest.mark.parametrize("options, key", [
     ({"size": [16, 128]}, "size"), ({"size": [96]}, "size"), ({"train": 0}, "train"), ({"test": 1}, "test"),
     ({"val": -3}, "val"), ({"seed": -1}, "seed"), ({"modality": "infrared"}, "modality"), ({"count": 3}, "count"),
+    ({"version": "v3"}, "version"), ({"fov": [50, 40]}, "fov"), ({"fov": [40]}, "fov"),
+    ({"version": "v1", "fov": [40, 46]}, "fov"),
 ])
 def test_bad_options_name_the_option(options, key):
     with pytest.raises(RecipeError, match=key):
