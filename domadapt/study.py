@@ -441,11 +441,17 @@ class StudyResult:
         several = len(self.protocols) > 1
         titles = self.study.protocol_titles
         for v in self.study.variants:
+            if not v.default and not any(self.cells[v.name].values()):
+                continue  # not run by default and never run: the caption names it
+            shown: set[str | None] = set()
             for protocol in self.protocols:
                 cells = self.cells[v.name].get(protocol, {})
                 if several and not cells and any(self.cells[v.name].get(p) for p in self.protocols):
                     continue  # a protocol this variant does not run (raw images of a translation baseline)
                 title = titles.get(protocol) or PROTOCOL_TITLES.get(protocol, protocol) if several else None
+                if not cells and title in shown:
+                    continue  # a variant without figures: one empty row per protocol title
+                shown.add(title)
                 out.append((self._label(v), title, [self._cell(cells.get(m)) for m in self.metrics]))
         return out
 
@@ -455,7 +461,11 @@ class StudyResult:
     def _caption(self) -> str:
         seeds = ", ".join(str(s) for s in self.study.seeds)
         spread = "mean ± sample standard deviation over seeds" if len(self.study.seeds) > 1 else "seed"
-        return f"{spread} {seeds}; study {self.study.name}, base recipe {self.study.recipe_path}"
+        caption = f"{spread} {seeds}; study {self.study.name}, base recipe {self.study.recipe_path}"
+        unrun = [v.name for v in self.study.variants if not v.default and not any(self.cells[v.name].values())]
+        if unrun:
+            caption += f"; not run (default: false, run with --only): {', '.join(unrun)}"
+        return caption
 
     def table(self) -> Any:
         """The combined table as a :class:`rich.table.Table`."""

@@ -274,5 +274,10 @@ def test_a_variant_marked_not_default_runs_only_when_named(tmp_path):
     assert "not run by" in listed.stdout and "todo" in listed.stdout  # the gpu row (wrapped), the cpu row
     _ok(runner.invoke(app, ["study", str(path), "--out", str(out), "-q"]))
     assert (out / "cpu" / "seed0" / "metrics.json").is_file() and not (out / "gpu").exists()
+    table = (out / "study.md").read_text()
+    assert "CPU schedule" in table and "GPU schedule" not in table  # no empty row for a variant never run
+    assert "not run (default: false, run with --only): gpu" in table
     _ok(runner.invoke(app, ["study", str(path), "--out", str(out), "-q", "--only", "gpu"]))
     assert (out / "gpu" / "seed0" / "metrics.json").is_file()
+    table = (out / "study.md").read_text()
+    assert "GPU schedule" in table and "not run (default" not in table
