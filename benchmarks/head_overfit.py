@@ -9,9 +9,10 @@
 Prints numbers; asserts nothing. The first ``--images`` scenes of the synthetic driving scenes' train split
 (``--modality``, default thermal, repeated to three channels as the recipes do) are the whole training set; the
 head trains with the MFNet code's optimiser (SGD, learning rate 0.01, momentum 0.9, weight decay 5e-4; no decay,
-no augmentation; ``--optimizer adam``: Adam at 0.001) on random batches of 8 of them, one thread by default. Every ``--every`` steps it prints the
-training loss of the batch and the recall (%) of each class over the same scenes in eval mode: a head that can
-learn the task drives every class's recall up here, where it has seen every pixel many times.
+no augmentation; ``--optimizer adam``: Adam at 0.001) on random batches of 8 of them, one thread by default.
+Every ``--every`` steps it prints the training loss of the batch and the recall (%) of each class over the same
+scenes in eval mode: a head that can learn the task drives every class's recall up here, where it has seen every
+pixel many times.
 
 ``--activation`` changes the head's activations before training (``segnet`` only): ``official`` as the MFNet
 code's current SegNet (ReLU everywhere, batch norm and ReLU on the class scores too), ``leaky`` leaky ReLU with
@@ -67,8 +68,10 @@ def main() -> None:
     print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    scenes = SyntheticDrivingSource(SyntheticDrivingSource.Config(
-        modality=a.modality, size=list(a.size), **({"version": a.version} if a.version else {}))).load("train")
+    config = SyntheticDrivingSource.Config(modality=a.modality, size=list(a.size))
+    if a.version:
+        config.version = a.version
+    scenes = SyntheticDrivingSource(config).load("train")
     x = torch.stack([scenes[i][0] for i in range(a.images)])
     y = torch.stack([scenes[i][1] for i in range(a.images)])
     if x.shape[1] == 1:
@@ -81,7 +84,7 @@ def main() -> None:
         lr = 0.001 if a.lr is None else a.lr
         opt = torch.optim.Adam(head.parameters(), lr=lr)
     print(f"{a.net} ({a.activation}), {a.images} {a.modality} scenes of {tuple(x.shape[-2:])} "
-          f"({scenes.description.split(', ')[-1]}), batch 8, {a.optimizer} lr {lr:g}, "
+          f"(version {config.version}), batch 8, {a.optimizer} lr {lr:g}, "
           f"{torch.get_num_threads()} thread(s)")
     print("step  loss   recall % per class: " + " ".join(CLASS_NAMES))
     start = time.perf_counter()

@@ -440,8 +440,9 @@ class StudyResult:
         out = []
         several = len(self.protocols) > 1
         titles = self.study.protocol_titles
+        unrun = self._unrun()
         for v in self.study.variants:
-            if not v.default and not any(self.cells[v.name].values()):
+            if v.name in unrun:
                 continue  # not run by default and never run: the caption names it
             shown: set[str | None] = set()
             for protocol in self.protocols:
@@ -455,6 +456,10 @@ class StudyResult:
                 out.append((self._label(v), title, [self._cell(cells.get(m)) for m in self.metrics]))
         return out
 
+    def _unrun(self) -> list[str]:
+        """The variants marked ``default: false`` that have no figures yet (left out of the table)."""
+        return [v.name for v in self.study.variants if not v.default and not any(self.cells[v.name].values())]
+
     def _header(self) -> list[str]:
         return ["variant"] + (["protocol"] if len(self.protocols) > 1 else []) + self.metrics
 
@@ -462,7 +467,7 @@ class StudyResult:
         seeds = ", ".join(str(s) for s in self.study.seeds)
         spread = "mean ± sample standard deviation over seeds" if len(self.study.seeds) > 1 else "seed"
         caption = f"{spread} {seeds}; study {self.study.name}, base recipe {self.study.recipe_path}"
-        unrun = [v.name for v in self.study.variants if not v.default and not any(self.cells[v.name].values())]
+        unrun = self._unrun()
         if unrun:
             caption += f"; not run (default: false, run with --only): {', '.join(unrun)}"
         return caption

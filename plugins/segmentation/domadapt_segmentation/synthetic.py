@@ -48,7 +48,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -63,8 +63,10 @@ from .data import CLASS_NAMES, NUM_CLASSES, SPLITS, Modality, check_modality
 __all__ = ["SyntheticDrivingSource", "SyntheticDrivingScenes", "Scene", "render_scene", "render_mask",
            "scene_is_night", "DESCRIPTION", "NIGHT_SHARE"]
 
-VERSIONS = ("v1", "v2")
-V2_FOV = (40.0, 46.0)  # version v2's horizontal fields of view, degrees
+Version = Literal["v1", "v2"]
+VERSIONS: tuple[str, ...] = get_args(Version)
+V1_FOV = (64.0, 71.1)  # version v1's horizontal fields of view, degrees: a focal length of 0.8-0.7 image widths
+V2_FOV = (40.0, 46.0)  # version v2's, drawn uniformly
 DESCRIPTION = "synthetic driving scenes (a stand-in for the MFNet dataset, not real sensor data)"
 NIGHT_SHARE = 0.48  # the share of night scenes in train / val (MFNet: 749 of 1,569)
 
@@ -1252,7 +1254,7 @@ class SyntheticDrivingSource(DataSource):
         train: int = bounded(240, min=1, max=1_000_000)
         val: int = bounded(40, min=1, max=1_000_000)
         test: int = bounded(120, min=2, max=1_000_000)
-        version: Literal["v1", "v2"] = "v1"
+        version: Version = "v1"
         fov: list[float] | None = None
 
         def check(self) -> None:
@@ -1261,8 +1263,8 @@ class SyntheticDrivingSource(DataSource):
                 raise ValueError(f"version {self.version!r} is not one of {', '.join(VERSIONS)}")
             if self.fov is not None:
                 if self.version == "v1":
-                    raise ValueError(f"fov {self.fov!r} applies to version v2 only (v1's lens is fixed: 64-71 "
-                                     "degrees); drop fov or set version: v2")
+                    raise ValueError(f"fov {self.fov!r} applies to version v2 only (v1's lens is fixed: "
+                                     f"{V1_FOV[0]:.0f}-{V1_FOV[1]:.0f} degrees); drop fov or set version: v2")
                 if len(self.fov) != 2 or not 5.0 <= self.fov[0] <= self.fov[1] <= 150.0:
                     raise ValueError(f"fov {self.fov!r} must be [low, high] degrees with 5 <= low <= high <= 150")
             if len(self.size) != 2 or min(self.size) < 32 or max(self.size) > 4096:
@@ -1277,7 +1279,7 @@ class SyntheticDrivingSource(DataSource):
             """The range of fields of view the scenes' lens is drawn from (``None``: version v1's lens)."""
             if self.version == "v1":
                 return None
-            return tuple(float(v) for v in (self.fov if self.fov is not None else V2_FOV))
+            return tuple(self.fov) if self.fov is not None else V2_FOV
 
     description = DESCRIPTION
     num_classes = NUM_CLASSES
@@ -1302,7 +1304,8 @@ class SyntheticDrivingSource(DataSource):
         base = "test" if split.startswith("test") else split
         h, w = c.size
         ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality, fov=c.lens())
-        lens = "a 64-71 degree lens" if ds.fov is None else f"a {ds.fov[0]:g}-{ds.fov[1]:g} degree lens"
+        lens = (f"a {V1_FOV[0]:.0f}-{V1_FOV[1]:.0f} degree lens" if ds.fov is None
+                else f"a {ds.fov[0]:g}-{ds.fov[1]:g} degree lens")
         ds.description = (f"{DESCRIPTION}: {split}, {len(ds)} scenes of {h}x{w} px (height x width), {c.modality}, "
                           f"seed {c.seed}, version {c.version} ({lens})")
         return ds
