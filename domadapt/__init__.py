@@ -11,8 +11,7 @@ Library entry points::
 from .errors import CheckpointError, DataError, DomadaptError, PluginError, RecipeError, TrainingError
 from .recipe import Recipe, load_recipe, parse_recipe
 from . import registry
-
-__version__ = "0.1.0"
+from .version import __version__
 
 
 def __getattr__(name):
@@ -26,5 +25,5 @@ def __getattr__(name):
 __all__ = [
     "DomadaptError", "RecipeError", "DataError", "PluginError", "CheckpointError", "TrainingError",
     "Recipe", "load_recipe", "parse_recipe", "fit", "evaluate", "extract", "prepare_run_dir",
-    "registry",
+    "registry", "__version__",
 ]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import inspect
-import json
 import os
 import shutil
 import time
@@ -15,15 +14,11 @@ from typing import Any
 import torch
 
 from .errors import RecipeError, RunDirError
-from .recipe import Recipe, dump_recipe, load_recipe, parse_recipe, read_recipe_file
+from .recipe import Recipe, load_recipe, parse_recipe
+from .rundir import RunDir, prepare_run_dir, write_json
 from .tasks import TaskEnv, TaskResult
 
 __all__ = ["fit", "evaluate", "eval_recipe", "extract", "prepare_run_dir", "FitResult", "load_run_recipe"]
-
-# Training options that may change between a run and its resumption without changing what is computed.
-_RESUMABLE_CHANGES = {"epochs", "decay_epochs", "checkpoint_every", "sample_every", "log_every", "device",
-                      "num_workers", "threads", "report", "loggers"}
-
 
 @dataclass
 class FitResult:
@@ -36,64 +31,13 @@ class FitResult:
     report_seconds: float = 0.0  # spent on the report: its refreshes while training and the final one
 
 
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
-
-
 def load_run_recipe(run_dir: str | Path) -> Recipe:
     """The resolved recipe a run saved.
 
     Raises:
         RunDirError: when ``run_dir`` holds no ``recipe.yaml``.
     """
-    path = Path(run_dir) / "recipe.yaml"
-    if not path.is_file():
-        raise RunDirError(f"{run_dir} is not a run directory (no recipe.yaml)")
-    return parse_recipe(read_recipe_file(path), source=str(path))
-
-
-def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, dict) and isinstance(b, dict):
-        out = []
-        for k in sorted(set(a) | set(b)):
-            out += _diff(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return [] if a == b else [prefix]
-
-
-def prepare_run_dir(run_dir: str | Path, recipe: Recipe, resume: bool = False, force: bool = False) -> Path:
-    """Make ``run_dir`` ready: new, or resumed, or (with ``force``) emptied.
-
-    Raises:
-        RunDirError: when the directory exists and neither ``resume`` nor ``force`` is set, when ``resume`` finds
-            no checkpoint, or when the recipe differs from the run's own in something that changes the result.
-    """
-    run_dir = Path(run_dir)
-    if resume and force:
-        raise RunDirError("--resume and --force contradict each other; pass one")
-    exists = run_dir.exists() and any(run_dir.iterdir())
-    if resume:
-        if not any((run_dir / "checkpoints" / f).is_file() for f in ("last.pt", "previous.pt")):
-            raise RunDirError(f"nothing to resume in {run_dir}: no checkpoints/last.pt")
-        saved = load_run_recipe(run_dir).to_dict()
-        changed = [k for k in _diff(saved, recipe.to_dict())
-                   if not (k.startswith("train.") and k.split(".", 1)[1] in _RESUMABLE_CHANGES)]
-        if changed:
-            raise RunDirError(f"the recipe differs from the one {run_dir} was started with, at "
-                              f"{', '.join(changed)}; resume with the same recipe or start a new run")
-        return run_dir
-    if exists:
-        if not force:
-            raise RunDirError(f"run directory {run_dir} exists already; pass --resume to continue it or --force "
-                              f"to replace it")
-        if not (run_dir / "recipe.yaml").is_file():
-            raise RunDirError(f"refusing to --force {run_dir}: it is not a run directory (no recipe.yaml)")
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "recipe.yaml").write_text(dump_recipe(recipe))
-    return run_dir
+    return RunDir(run_dir).read_recipe()
 
 
 def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None,
@@ -162,13 +106,18 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         prepare_run_dir(run_dir, recipe, resume=resume, force=force)
     t0 = time.perf_counter()
     try:
-        trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console, log=log)
+        live = None
+        if recipe.train.report and rank == 0:
+            from .report.live import LiveReport
+
+            live = LiveReport(run_dir, log=log or print)
+        trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console, log=log,
+                          callbacks=[live] if live is not None else [])
         method = trainer.fit()
     except BaseException:
         # A run that failed while setting up (missing data, bad device) leaves no half-made run directory
         # behind; one that trained for a while keeps its logs and last good checkpoint.
-        trained = (run_dir / "metrics.jsonl").exists() or (run_dir / "checkpoints").is_dir()
-        if rank == 0 and not resume and not trained:
+        if rank == 0 and not resume and not RunDir(run_dir).has_trained():
             shutil.rmtree(run_dir, ignore_errors=True)
         raise
     train_seconds = time.perf_counter() - t0
@@ -177,12 +126,12 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         t1 = time.perf_counter()
         result = run_task(recipe, method, trainer.device, run_dir, trainer.precision, progress_factory, log)
         task_seconds = time.perf_counter() - t1
-        _write_json(run_dir / "metrics.json", {
+        RunDir(run_dir).write_metrics({
             "recipe": recipe.name, "method": recipe.method.name, **result.to_dict(),
             "train_seconds": round(train_seconds, 2), "task_seconds": round(task_seconds, 2),
             "device": str(trainer.device), "precision": trainer.precision.name})
     report, report_seconds = None, 0.0
-    if recipe.train.report and rank == 0 and (run_dir / "recipe.yaml").is_file():
+    if recipe.train.report and rank == 0 and RunDir(run_dir).is_run():
         from .report import write_report
 
         t2 = time.perf_counter()
@@ -191,7 +140,6 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         except Exception as exc:  # the run is done and saved; a report that fails is said, not raised
             (log or print)(f"the report could not be written ({type(exc).__name__}: {exc}); "
                            f"try: domadapt report {run_dir}")
-        live = trainer.live_report
         report_seconds = time.perf_counter() - t2 + (live.spent if live is not None else 0.0)
     return FitResult(run_dir, method, result, train_seconds, task_seconds, report, report_seconds)
 
@@ -211,7 +159,7 @@ def eval_recipe(run_dir: str | Path, task: str | None = None, overrides: list[st
     """
     from .recipe import apply_overrides
 
-    path = Path(run_dir) / "recipe.yaml"
+    path = RunDir(run_dir).recipe_file
     data = load_run_recipe(run_dir).to_dict()
     if task is not None and (data.get("task") or {}).get("name") != task:
         data["task"] = {"name": task}
@@ -262,7 +210,7 @@ def evaluate(run_dir: str | Path, task: str | None = None, device: str = "auto",
     files.mkdir(parents=True, exist_ok=True)
     result = run_task(recipe, method, dev, files, precision, progress_factory, log)
     out.parent.mkdir(parents=True, exist_ok=True)
-    _write_json(out, {**result.to_dict(), "overrides": list(overrides or [])})
+    write_json(out, {**result.to_dict(), "overrides": list(overrides or [])})
     if not any(files.iterdir()):
         files.rmdir()
     return result

@@ -128,6 +128,7 @@ def fit(
     """Train the recipe's method, then fit and evaluate its task head; prints the paper-style table."""
     from .api import fit as run_fit
     from .recipe import load_recipe
+    from .rundir import RunDir
 
     r = load_recipe(recipe, set_ or [])
     result = run_fit(r, out, resume=resume, force=force, show_progress=not quiet, console=console,
@@ -138,7 +139,7 @@ def fit(
     if result.task is not None:
         _print_table(result.task.table(r.method.name))
         console.print(f"task {result.task.task} took {result.task_seconds:.1f} s; "
-                      f"metrics in {result.run_dir / 'metrics.json'}")
+                      f"metrics in {RunDir(result.run_dir).metrics_file}")
     if result.report is not None:
         total = result.train_seconds + result.task_seconds
         share = f", {100 * result.report_seconds / total:.1f} % of the run" if total > 0 else ""

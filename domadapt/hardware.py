@@ -14,14 +14,16 @@ build of oneDNN accepts) and are cached, so asking again costs a dictionary look
 from __future__ import annotations
 
 import functools
+import os
 import platform
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 __all__ = ["Capability", "CPUInfo", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op",
-           "RELEVANT_FLAGS"]
+           "RELEVANT_FLAGS", "skip_unusable_triton"]
 
 # The CPU flags that decide a fast path, in the order a summary lists them.
 RELEVANT_FLAGS = ("avx2", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16", "avx512_fp16",
@@ -169,3 +171,25 @@ def fused_conv(dtype: torch.dtype = torch.float32) -> Capability:
         detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         return Capability(name, False, f"oneDNN refuses it on this CPU ({cpu_info().model}): {detail}")
     return Capability(name, True, f"oneDNN runs it on this CPU ({cpu_info().model})")
+
+
+def skip_unusable_triton() -> bool:
+    """Keep triton out of a process that has no GPU, where it cannot run; returns whether it was kept out.
+
+    ``torch.optim`` imports ``torch._dynamo`` on an optimiser's first step, and ``torch._dynamo`` imports triton
+    whenever the package is installed (the CUDA wheels install it): about 80-90 MB of resident memory in a CPU
+    training run, for a compiler that only generates GPU kernels. Where no CUDA (or XPU) device is visible, this
+    marks triton as absent before that import, exactly as on an installation without the package; PyTorch then
+    reports ``has_triton() == False`` and its CPU paths, ``torch.compile`` included, are unchanged. It does nothing
+    when triton or ``torch._dynamo`` is already imported, when a GPU is visible, or when the environment variable
+    ``DOMADAPT_KEEP_TRITON=1`` is set. The trainer and the benchmark call it before the first optimiser step.
+    """
+    if os.environ.get("DOMADAPT_KEEP_TRITON", "") not in ("", "0"):
+        return False
+    if "triton" in sys.modules or "torch._dynamo" in sys.modules:
+        return False
+    xpu = getattr(torch, "xpu", None)
+    if torch.cuda.is_available() or (xpu is not None and xpu.is_available()):
+        return False
+    sys.modules["triton"] = None  # `import triton` now raises ImportError, as where it is not installed
+    return True

@@ -10,34 +10,49 @@ domadapt's inner modules, which may move between versions::
         ...
 
 and registers its classes as entry points of its own ``pyproject.toml`` (see docs/plugins.md). Testing helpers
-live in :mod:`domadapt.testing`.
+live in :mod:`domadapt.testing`. ``tests/test_layers.py`` fails when a shipped plugin's code imports anything
+else from domadapt.
 """
 
 from __future__ import annotations
 
-from .config import bounded
+from . import registry
+from .config import bounded, build, show
 from .data.augmentations import Transform
 from .data.base import SPLITS, DataSource, TensorImages, check_split
-from .data.imageio import DepthNorm, read_image
+from .data.image_folder import IMAGE_EXTENSIONS, list_images
+from .data.imageio import READ_ERRORS, DepthNorm, ImageHeader, image_header, read_image
+from .data.transforms import from_model_range, resize, resize_target
 from .errors import CheckpointError, DataError, DomadaptError, PluginError, RecipeError, RunDirError, TrainingError
-from .hardware import Capability, cpu_info, cpu_summary, fused_conv, fused_conv_op, native_bf16
+from .examples import tiny_recipe_data
+from .hardware import Capability, cpu_info, cpu_summary, fused_conv, fused_conv_op, native_bf16, skip_unusable_triton
 from .losses.base import ConstraintLoss
 from .methods.base import (MODEL_RANGE, NONNEGATIVE, UNBOUNDED, Context, Method, TranslationContext, VisualRow,
-                           check_domain)
+                           check_domain, input_labels)
+from .nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
+from .nets.pretrained import find_pretrained_weights
+from .optim import make_adam
 from .registry import create, temporary
-from .tasks import NATIVE, ReportFigure, ReportSection, Task, TaskEnv, TaskResult
+from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskResult,
+                    dataset_targets)
 
 __all__ = [
     # extension points
     "ConstraintLoss", "DataSource", "Method", "Context", "TranslationContext", "Task", "TaskEnv", "TaskResult",
     "Transform",
-    # what they use
-    "bounded", "TensorImages", "SPLITS", "check_split", "read_image", "DepthNorm", "VisualRow", "MODEL_RANGE",
-    "NONNEGATIVE", "UNBOUNDED", "check_domain", "ReportSection", "ReportFigure", "NATIVE",
+    # what they use: options, data and images
+    "bounded", "build", "show", "TensorImages", "SPLITS", "check_split", "read_image", "image_header", "ImageHeader",
+    "READ_ERRORS", "DepthNorm", "IMAGE_EXTENSIONS", "list_images", "resize", "resize_target", "from_model_range",
+    # methods: the official networks, their outputs
+    "ResnetGenerator", "NLayerDiscriminator", "InvariantModel", "init_weights", "VisualRow", "input_labels",
+    "MODEL_RANGE", "NONNEGATIVE", "UNBOUNDED", "check_domain",
+    # tasks: protocols, batches, report sections, training heads
+    "NATIVE", "PROTOCOL_TITLES", "Batches", "dataset_targets", "ReportSection", "ReportFigure", "make_adam",
+    "find_pretrained_weights",
     # what this machine offers the fast paths
-    "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op",
-    # building and testing
-    "create", "temporary",
+    "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op", "skip_unusable_triton",
+    # plugins of other plugins (a task's descriptors), building and testing
+    "registry", "create", "temporary", "tiny_recipe_data",
     # errors
     "DomadaptError", "RecipeError", "DataError", "PluginError", "CheckpointError", "TrainingError", "RunDirError",
 ]

@@ -26,10 +26,11 @@ from typing import Any
 
 import yaml
 
-from .api import _diff, _write_json, fit
+from .api import fit
 from .config import bounded, build, key_path, show
 from .errors import DomadaptError, PluginError, RecipeError, RunDirError
 from .recipe import Recipe, apply_overrides, dump_recipe, parse_recipe, read_recipe_file
+from .rundir import RECIPE, RunDir, differences, write_json
 from .tasks import PROTOCOL_TITLES
 
 __all__ = ["Study", "Variant", "StudyRun", "StudyResult", "load_study", "plan_study", "run_study",
@@ -212,11 +213,12 @@ def load_study(path: str | Path, seeds: list[int] | None = None) -> Study:
 
 def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:
     """The state of ``run_dir`` for ``recipe`` and, for a conflict, why."""
-    if not run_dir.exists() or not any(run_dir.iterdir()):
+    run = RunDir(run_dir)
+    if run.is_empty():
         return "todo", ""
-    saved_path = run_dir / "recipe.yaml"
+    saved_path = run.recipe_file
     if not saved_path.is_file():
-        return "conflict", f"{run_dir} is not empty and holds no recipe.yaml, so it is not a run"
+        return "conflict", f"{run_dir} is not empty and holds no {RECIPE}, so it is not a run"
     try:
         saved = read_recipe_file(saved_path)
     except RecipeError as exc:
@@ -227,12 +229,12 @@ def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:
         saved = parse_recipe(saved, source=str(saved_path)).to_dict()
     except (RecipeError, PluginError):
         pass
-    changed = _diff(yaml.safe_load(yaml.safe_dump(saved, sort_keys=False)), yaml.safe_load(dump_recipe(recipe)))
+    changed = differences(yaml.safe_load(yaml.safe_dump(saved, sort_keys=False)), yaml.safe_load(dump_recipe(recipe)))
     if changed:
         return "conflict", f"{run_dir} was run with another recipe; it differs at {', '.join(changed)}"
-    if (run_dir / "metrics.json").is_file():
+    if run.is_finished():
         return "done", ""
-    if (run_dir / "checkpoints" / "last.pt").is_file():
+    if run.last_checkpoint.is_file():
         return "resume", ""
     return "restart", ""
 
@@ -270,10 +272,11 @@ def plan_study(study: Study, out: str | Path | None = None) -> list[StudyRun]:
 
 
 def _read_metrics(run: StudyRun) -> None:
+    path = RunDir(run.run_dir).metrics_file
     try:
-        run.metrics = json.loads((run.run_dir / "metrics.json").read_text())
+        run.metrics = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        run.status, run.error = "failed", f"{run.run_dir / 'metrics.json'} cannot be read: {exc}"
+        run.status, run.error = "failed", f"{path} cannot be read: {exc}"
         run.metrics = None
 
 
@@ -536,7 +539,7 @@ class StudyResult:
             tmp.write_text(text)
             tmp.replace(path)
             paths.append(path)
-        _write_json(self.out / "study.json", self.to_dict())
+        write_json(self.out / "study.json", self.to_dict())
         self.paths = paths + [self.out / "study.json"]
         return self.paths
 

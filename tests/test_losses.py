@@ -25,7 +25,7 @@ from domadapt.losses.ssim_disc import SSIMDiscLoss, ssim, ssim_map
 from domadapt.losses.triplet_divs import TripletDivsLoss, triplet_hinge
 from domadapt.methods.cyclegan import CycleGANMethod
 from domadapt.methods.mdi import MDIMethod
-from domadapt.train.pool import ImagePool
+from domadapt.losses.pool import ImagePool
 
 EPS = 1e-6  # the eps of torch.nn.functional.pairwise_distance
 

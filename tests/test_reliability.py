@@ -27,7 +27,7 @@ from domadapt.testing import ddp_fit_command, tiny_recipe_data
 from domadapt.train import checkpoint as ckpt
 from domadapt.train.checkpoint import load_checkpoint, previous_path, save_checkpoint
 from domadapt.train.memory import check_memory, estimate_step_memory
-from domadapt.train.pool import ImagePool
+from domadapt.losses.pool import ImagePool
 from domadapt.train.trainer import Trainer, load_method
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}

@@ -84,6 +84,26 @@ def test_nan_loss_stops_with_a_clear_message_and_keeps_the_last_good_checkpoint(
     registry.refresh(registrations=True)
 
 
+class _PerImage(ConstraintLoss):
+    needs = ("x_a",)
+
+    def forward(self, ctx):
+        return {"A": ctx.x_a.flatten(1).mean(1) * 0}  # one value an image: not reduced to a scalar
+
+
+def test_a_loss_term_that_is_not_a_scalar_is_named_with_its_loss(tmp_path):
+    registry.register("losses", "per_image", _PerImage, distribution="tests")
+    try:
+        data = tiny_recipe_data()
+        data["losses"]["per_image"] = {"weight": 1.0}
+        with pytest.raises(TrainingError) as info:
+            _train(tmp_path, "vector", data)
+        message = str(info.value)
+        assert "'per_image'" in message and "'A'" in message and "shape (2,)" in message and "scalar" in message
+    finally:
+        registry.refresh(registrations=True)
+
+
 @pytest.mark.parametrize("channels_last", [True, False])
 def test_loaded_method_encodes_exactly_as_the_fitted_one_under_bf16(tmp_path, channels_last):
     # `domadapt eval` must reproduce the fit's table: the reloaded nets take the layout they trained in, since

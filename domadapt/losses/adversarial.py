@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..config import bounded
-from ..train.pool import ImagePool
+from .pool import ImagePool
 from .base import ConstraintLoss
 
 
@@ -88,6 +88,11 @@ class AdversarialLoss(ConstraintLoss):
             fakes_a.append(self.pools["AA"].query(ctx.x_aa.detach()))
             fakes_b.append(self.pools["BB"].query(ctx.x_bb.detach()))
         return {"D_A": self._d_term(d["A"], ctx.x_a, fakes_a), "D_B": self._d_term(d["B"], ctx.x_b, fakes_b)}
+
+    def seed_state(self, seed):
+        # One generator per pool, seeds seed + 0..3 in the order A, B, AA, BB.
+        for j, pool in enumerate(self.pools.values()):
+            pool.generator.manual_seed(seed + j)
 
     def extra_state_dict(self):
         return {"pools": {k: p.state_dict() for k, p in self.pools.items()}}

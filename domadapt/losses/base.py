@@ -26,7 +26,8 @@ class ConstraintLoss(nn.Module):
     Subclasses set ``needs`` (context tensor names), optionally a ``Config`` dataclass of their options, and
     implement :meth:`forward`. A loss that also trains discriminators (the adversarial loss) implements
     :meth:`discriminator_loss`; a loss that keeps state across steps (an image pool) implements
-    :meth:`extra_state_dict` and :meth:`load_extra_state_dict` so checkpoints can hold it.
+    :meth:`seed_state` (to draw from its own generators), :meth:`extra_state_dict` and
+    :meth:`load_extra_state_dict` so checkpoints can hold it.
     """
 
     needs: ClassVar[tuple[str, ...]] = ()
@@ -56,8 +57,17 @@ class ConstraintLoss(nn.Module):
         """Terms that train the discriminators; empty for losses that do not."""
         return {}
 
+    def seed_state(self, seed: int) -> None:
+        """Seed the random generators of the loss's own state (an image pool's draws). The trainer calls it once a fit,
+        before any checkpoint is restored, with a ``seed`` that differs per loss of the recipe and per process of
+        a data-parallel run (a resumed run then loads the generators' state with the rest, through
+        :meth:`load_extra_state_dict`). The default does nothing: a loss without random state of its own."""
+
     def extra_state_dict(self) -> dict[str, Any]:
+        """The loss's state that is not in its parameters or buffers (image pools and their generators), as plain
+        data for the checkpoint; ``{}`` by default. Each process of a data-parallel run saves its own."""
         return {}
 
     def load_extra_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`extra_state_dict` gave, on resume."""
         return None

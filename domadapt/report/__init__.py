@@ -22,12 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import RunDirError
+from ..rundir import REPORT, RunDir
 from ..train.visuals import sidecar_path
 from .plots import FAMILY_TITLES, line_plot, loss_families
 
 __all__ = ["write_report", "load_run", "RunData", "REPORT_NAME"]
 
-REPORT_NAME = "report.html"
+REPORT_NAME = REPORT
 LIVE_REFRESH_S = 60
 MAX_EARLIER_SAMPLES = 12
 
@@ -46,19 +47,9 @@ class RunData:
     samples: list[tuple[int, Path, dict[str, Any]]] = field(default_factory=list)
 
 
-def _read_records(path: Path) -> list[dict[str, Any]]:
-    if not path.is_file():
-        return []
-    out = []
-    for line in path.read_text(errors="replace").splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:  # a line cut short by a kill: skip it
-            continue
-        if isinstance(rec, dict) and isinstance(rec.get("step"), int):
-            out.append(rec)
+def _latest_per_step(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     # A resumed run logs again the steps after its last checkpoint: the later record of a step is the one kept.
-    return sorted({rec["step"]: rec for rec in out}.values(), key=lambda rec: rec["step"])
+    return sorted({rec["step"]: rec for rec in records}.values(), key=lambda rec: rec["step"])
 
 
 def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
@@ -67,29 +58,19 @@ def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
     Raises:
         RunDirError: when ``run_dir`` has no ``recipe.yaml``.
     """
-    from ..recipe import parse_recipe, read_recipe_file
-
-    run_dir = Path(run_dir)
-    recipe_path = run_dir / "recipe.yaml"
-    if not recipe_path.is_file():
-        raise RunDirError(f"{run_dir} is not a run directory (no recipe.yaml)")
-    data = RunData(run_dir, label or run_dir.name, recipe_path.read_text(errors="replace"))
+    run = RunDir(run_dir)
+    data = RunData(run.path, label or run.path.name, run.read_recipe_text())
     try:
-        data.recipe = parse_recipe(read_recipe_file(recipe_path), source=str(recipe_path))
+        data.recipe = run.read_recipe()
     except Exception as exc:  # a plugin missing here: the report still shows the logs, and says so
         data.recipe_error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-    data.records = _read_records(run_dir / "metrics.jsonl")
-    metrics_path = run_dir / "metrics.json"
-    if metrics_path.is_file():
+    data.records = _latest_per_step(run.read_records())
+    if run.is_finished():
         try:
-            data.metrics = json.loads(metrics_path.read_text())
-        except json.JSONDecodeError:
+            data.metrics = run.read_metrics()
+        except RunDirError:
             data.metrics = None
-    for png in sorted((run_dir / "samples").glob("step_*.png")):
-        try:
-            step = int(png.stem.split("_", 1)[1])
-        except ValueError:
-            continue
+    for step, png in run.sample_grids():
         side = sidecar_path(png)
         info: dict[str, Any] = {}
         if side.is_file():
@@ -288,7 +269,7 @@ def write_report(run_dirs: list[str | Path] | str | Path, out: str | Path | None
     """
     import jinja2
 
-    from .. import __version__
+    from ..version import __version__
 
     dirs = [Path(run_dirs)] if isinstance(run_dirs, (str, Path)) else [Path(p) for p in run_dirs]
     if not dirs:

@@ -6,15 +6,18 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from ..train.callbacks import Callback
 from . import write_report
 
 __all__ = ["LiveReport"]
 
 
-class LiveReport:
+class LiveReport(Callback):
     """Refreshes ``run_dir/report.html`` (the self-reloading version) when asked, at most as often as keeps its
     cost within ``budget`` of the training time: after a refresh that took ``c`` seconds, the next waits until
-    ``c / budget`` seconds have passed. A failing refresh is said once and never stops training."""
+    ``c / budget`` seconds have passed. A failing refresh is said once and never stops training.
+
+    As a trainer callback (``train.report``; the API attaches it) it is asked at every sample grid."""
 
     def __init__(self, run_dir: str | Path, budget: float = 0.02, log: Callable[[str], Any] | None = None):
         self.run_dir = Path(run_dir)
@@ -25,6 +28,9 @@ class LiveReport:
         self.spent = 0.0
         self.refreshes = 0
         self.failed = False
+
+    def on_sample(self, trainer: Any, step: int, grid: Path) -> None:
+        self.refresh()
 
     def refresh(self) -> bool:
         """Write the report now if the budget allows; returns whether it was written."""

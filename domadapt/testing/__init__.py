@@ -18,7 +18,6 @@ inverted and blurred, a crude stand-in for a second sensing modality. It is not 
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -27,6 +26,7 @@ import torch.nn.functional as F
 
 from ..config import bounded
 from ..data.base import DataSource, TensorImages, check_split
+from ..examples import tiny_recipe_data
 from .conformance import (ConformanceError, ConformanceReport, check_dataset, check_loss, check_method, check_task,
                           check_transform)
 
@@ -75,38 +75,12 @@ class SyntheticShapes(DataSource):
         return TensorImages(images, labels)
 
 
-_TINY = {
-    "name": "tiny",
-    "seed": 0,
-    "data": {
-        "source": {"name": "synthetic_shapes", "domain": "A", "size": 16, "count": 12},
-        "target": {"name": "synthetic_shapes", "domain": "B", "size": 16, "count": 12},
-        "image_size": 16, "load_size": 18, "flip": True, "channels": 1,
-    },
-    "method": {"name": "mdi", "ngf": 4, "nef": 4, "ndf": 4, "n_blocks": 1, "invariant_blocks": 2, "n_layers_d": 2},
-    "losses": {"adversarial": {"weight": 1.0}, "cycle": {"weight": 10.0}, "domain": {"weight": 1.0},
-               "ssim_disc": {"weight": 0.1}, "triplet_divs": {"weight": 0.1}},
-    "train": {"epochs": 2, "decay_epochs": 1, "batch_size": 2, "device": "cpu", "checkpoint_every": 2,
-              "sample_every": 3, "log_every": 1, "report": False},
-}
-
-
-def tiny_recipe_data(**sections: Any) -> dict[str, Any]:
-    """Plain data of a tiny MDI recipe on ``synthetic_shapes`` (tiny nets, 16x16 images, 2 epochs of 6 steps);
-    keyword arguments replace whole top-level sections."""
-    data = copy.deepcopy(_TINY)
-    data.update(copy.deepcopy(sections))
-    return data
-
-
 def saved_task_result(run_dir: Any) -> Any:
     """The :class:`~domadapt.tasks.TaskResult` a finished run saved in ``run_dir/metrics.json``."""
-    import json
-    from pathlib import Path
-
+    from ..rundir import RunDir
     from ..tasks import TaskResult
 
-    return TaskResult.from_dict(json.loads((Path(run_dir) / "metrics.json").read_text()))
+    return TaskResult.from_dict(RunDir(run_dir).read_metrics())
 
 
 #: The environment of :func:`ddp_fit`'s processes: one thread each (two processes share a 2-core machine).

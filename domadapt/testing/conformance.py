@@ -494,7 +494,7 @@ def check_loss(name: str, options: dict[str, Any] | None = None, *, method: str 
     first registered method that produces what it needs) with ``method_options`` (default: the method's
     ``conformance_example``)."""
     from .. import registry
-    from ..api import prepare_run_dir
+    from ..rundir import RunDir, prepare_run_dir
     from ..train.checkpoint import load_checkpoint
     from ..train.trainer import Trainer, build_losses, build_method
 
@@ -582,7 +582,7 @@ def check_loss(name: str, options: dict[str, Any] | None = None, *, method: str 
             for i, stop in enumerate(stops):
                 Trainer(recipe, run_dir, resume=i > 0, show_progress=False, stop_at_step=stop,
                         log=lambda *_: None).fit()
-            runs[label] = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+            runs[label] = load_checkpoint(RunDir(run_dir).last_checkpoint)
         for key in ("step", "method", "losses", "loss_params", "opt_g", "opt_d"):
             check.require(_same(runs["full"].get(key), runs["resumed"].get(key)),
                           f"a run interrupted at step 2 and resumed ends with a different {key!r} than the "

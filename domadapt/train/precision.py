@@ -9,14 +9,12 @@ otherwise).
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
 from dataclasses import dataclass, field
 
 import torch
 
 from ..errors import RecipeError
-from ..hardware import cpu_info, native_bf16
+from ..hardware import cpu_info, native_bf16, skip_unusable_triton
 
 __all__ = ["Precision", "resolve_device", "resolve_precision", "cpu_has_native_bf16", "skip_unusable_triton",
            "describe_device"]
@@ -26,28 +24,6 @@ def cpu_has_native_bf16() -> bool:
     """True where the CPU computes bf16 in hardware (AMX-BF16 or AVX-512 BF16); see
     :func:`domadapt.hardware.native_bf16` for the reason in words."""
     return native_bf16().available
-
-
-def skip_unusable_triton() -> bool:
-    """Keep triton out of a process that has no GPU, where it cannot run; returns whether it was kept out.
-
-    ``torch.optim`` imports ``torch._dynamo`` on an optimiser's first step, and ``torch._dynamo`` imports triton
-    whenever the package is installed (the CUDA wheels install it): about 80-90 MB of resident memory in a CPU
-    training run, for a compiler that only generates GPU kernels. Where no CUDA (or XPU) device is visible, this
-    marks triton as absent before that import, exactly as on an installation without the package; PyTorch then
-    reports ``has_triton() == False`` and its CPU paths, ``torch.compile`` included, are unchanged. It does nothing
-    when triton or ``torch._dynamo`` is already imported, when a GPU is visible, or when the environment variable
-    ``DOMADAPT_KEEP_TRITON=1`` is set. The trainer and the benchmark call it before the first optimiser step.
-    """
-    if os.environ.get("DOMADAPT_KEEP_TRITON", "") not in ("", "0"):
-        return False
-    if "triton" in sys.modules or "torch._dynamo" in sys.modules:
-        return False
-    xpu = getattr(torch, "xpu", None)
-    if torch.cuda.is_available() or (xpu is not None and xpu.is_available()):
-        return False
-    sys.modules["triton"] = None  # `import triton` now raises ImportError, as where it is not installed
-    return True
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:

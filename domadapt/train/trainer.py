@@ -22,7 +22,6 @@ or from the previous one (``previous.pt``) when ``last.pt`` cannot be read.
 from __future__ import annotations
 
 import inspect
-import json
 import math
 import os
 import random
@@ -42,6 +41,9 @@ from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, DataError, Interrupted, TrainingError
 from ..recipe import Recipe, dump_recipe
+from ..optim import FUSED_ADAM_DEVICES, make_adam
+from ..rundir import RunDir
+from .callbacks import Callback
 from .checkpoint import load_checkpoint, previous_path, rng_state, save_checkpoint, set_rng_state
 from .loggers import RunLoggers
 from .precision import Precision, describe_device, resolve_device, resolve_precision, skip_unusable_triton
@@ -49,21 +51,6 @@ from .progress import TrainProgress
 from .visuals import save_grid
 
 __all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep"]
-
-
-FUSED_ADAM_DEVICES = ("cpu", "cuda")
-
-
-def make_adam(params, lr: float, betas: tuple[float, float], device: torch.device,
-              weight_decay: float = 0.0) -> torch.optim.Adam:
-    """``torch.optim.Adam`` with its fused kernel where the device has one (CPU, CUDA), else the default kernel.
-
-    The update is Adam's either way (results agree to float rounding); the fused kernel does a parameter's whole
-    update in one pass. Measured on a 2-core CPU for the 11.4M parameters of one CycleGAN generator: 9 ms a step
-    against 54 ms for the default (per-parameter) kernel and 42 ms for ``foreach``.
-    """
-    return torch.optim.Adam(params, lr=lr, betas=betas, weight_decay=weight_decay,
-                            fused=device.type in FUSED_ADAM_DEVICES)
 
 
 def build_method(recipe: Recipe) -> nn.Module:
@@ -99,6 +86,15 @@ def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str) 
     return method
 
 
+def _check_term(value: Any, loss: str, term: str) -> None:
+    """A loss term is a scalar tensor (what the objective sums and the log records); anything else is the loss's
+    error, said as such rather than failing later in the sum or the log."""
+    if not isinstance(value, torch.Tensor) or value.dim() != 0:
+        what = f"a tensor of shape {tuple(value.shape)}" if isinstance(value, torch.Tensor) else type(value).__name__
+        raise TrainingError(f"loss {loss!r} gave term {term!r} as {what}, not a scalar tensor; reduce it (for "
+                            f"example .mean() over the batch) in the loss")
+
+
 class GeneratorStep(nn.Module):
     """Forward of the generator update: the context, every loss term, their weighted sum.
 
@@ -120,6 +116,7 @@ class GeneratorStep(nn.Module):
         terms: dict[str, torch.Tensor] = {}
         for name, weight, loss in self.losses:
             for direction, value in loss(ctx).items():
+                _check_term(value, name, direction)
                 terms[f"{name}_{direction}"] = value.detach()
                 if weight:
                     total = total + weight * value.float()
@@ -139,6 +136,7 @@ class DiscriminatorStep(nn.Module):
         terms: dict[str, torch.Tensor] = {}
         for name, weight, loss in self.losses:
             for key, value in loss.discriminator_loss(ctx).items():
+                _check_term(value, name, key)
                 terms[key] = value.detach()
                 total = total + value.float()
         return total, terms
@@ -190,15 +188,19 @@ class Trainer:
             regular ones); for time-boxed runs and for testing resumption.
         log: called with one-line notes (a changed schedule on resume, a fallback to the previous checkpoint);
             default: printed.
+        callbacks: :class:`~domadapt.train.callbacks.Callback` objects called at fixed points of the fit (the API
+            attaches the live report here), on the writing process only.
     """
 
     def __init__(self, recipe: Recipe, run_dir: str | Path, resume: bool = False, show_progress: bool = True,
-                 console: Any = None, stop_at_step: int | None = None, log: Any = None):
+                 console: Any = None, stop_at_step: int | None = None, log: Any = None,
+                 callbacks: list[Callback] | tuple[Callback, ...] = ()):
         self.stop_at_step = stop_at_step
         self.log = log or print
-        self.live_report = None  # the report refreshed at sample steps (``train.report``), made in fit
+        self.callbacks = list(callbacks)
         self.recipe = recipe
-        self.run_dir = Path(run_dir)
+        self.run = RunDir(run_dir)
+        self.run_dir = self.run.path
         self.resume = resume
         self.show_progress = show_progress
         self.console = console
@@ -214,7 +216,7 @@ class Trainer:
         self.device = resolve_device(cfg.device, self.local_rank)
         skip_unusable_triton()  # where no GPU is visible; before torch.optim's first step imports torch._dynamo
         self.precision: Precision = resolve_precision(cfg.precision, self.device)
-        self.checkpoint_path = self.run_dir / "checkpoints" / "last.pt"
+        self.checkpoint_path = self.run.last_checkpoint
 
     def fast_paths(self) -> str:
         """One line saying which precision and which fast paths this run takes, and why (``fit`` logs it)."""
@@ -365,8 +367,7 @@ class Trainer:
         # Losses live on the run's device: a loss may hold buffers or a frozen network (a perceptual loss's backbone).
         losses = build_losses(r, self.device)
         for i, (_, _, loss) in enumerate(losses):
-            for j, pool in enumerate(getattr(loss, "pools", {}).values()):
-                pool.generator.manual_seed(r.seed * 1000 + i * 10 + j + self.rank * 100_003)
+            loss.seed_state(r.seed * 1000 + i * 10 + self.rank * 100_003)
         gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
         self.method = method
         if not method.trainable or cfg.epochs == 0:
@@ -402,23 +403,21 @@ class Trainer:
         total_steps = cfg.epochs * self.steps_per_epoch
         writer = self.rank == 0
         if writer:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            (self.run_dir / "recipe.yaml").write_text(dump_recipe(r))
+            self.run.write_recipe(r)
         self._state = (method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
         progress = TrainProgress(total_steps, step, enabled=self.show_progress and writer, console=self.console)
         self._stop = _StopRequest()
         loggers = RunLoggers.for_recipe(self.run_dir, r, start_step=step, enabled=writer)
         loggers.recipe_text(dump_recipe(r))
-        self.live_report = None
-        if writer and cfg.report:
-            from ..report.live import LiveReport
-            self.live_report = LiveReport(self.run_dir, log=self.log)
+        callbacks = self.callbacks if writer else []
         log_sums: dict[str, float] = {}
         log_counts: dict[str, int] = {}  # terms are averaged over the steps that computed them
         log_count, t_log = 0, time.perf_counter()
         names = r.domain_names
         method.train()
         with progress, self._stop, loggers:
+            for callback in callbacks:
+                callback.on_fit_start(self, step)
             while step < total_steps:
                 epoch, in_epoch = divmod(step, self.steps_per_epoch)
                 for x_a, x_b, pair in self._loader(pairs, epoch, in_epoch):
@@ -453,10 +452,10 @@ class Trainer:
                         log_counts[k] = log_counts.get(k, 0) + 1
                     log_count += 1
                     if writer and cfg.sample_every and step % cfg.sample_every == 0:
-                        self._save_visuals(method, ctx, step)
-                        loggers.image(step, self.run_dir / "samples" / f"step_{step:07d}.png")
-                        if self.live_report is not None:
-                            self.live_report.refresh()
+                        grid = self._save_visuals(method, ctx, step)
+                        loggers.image(step, grid)
+                        for callback in callbacks:
+                            callback.on_sample(self, step, grid)
                     # Release this step's tensors now rather than when the next forward pass replaces them.
                     del ctx, total
                     if step % cfg.log_every == 0 or step == total_steps:
@@ -465,8 +464,7 @@ class Trainer:
                                   **{k: v / log_counts[k] for k, v in log_sums.items()},
                                   "pairs_per_s": log_count * cfg.batch_size * self.world / max(elapsed, 1e-9)}
                         if writer:
-                            with open(self.run_dir / "metrics.jsonl", "a") as fh:
-                                fh.write(json.dumps(record) + "\n")
+                            self.run.append_record(record)
                         progress.update(step, record)
                         loggers.scalars(step, record)
                         log_sums, log_counts, log_count, t_log = {}, {}, 0, time.perf_counter()
@@ -483,8 +481,7 @@ class Trainer:
                             stop_early = self._after_validation(epoch + 1, step, record)
                             record = {"step": step, "epoch": epoch + 1, **record}
                             if writer:
-                                with open(self.run_dir / "metrics.jsonl", "a") as fh:
-                                    fh.write(json.dumps(record) + "\n")
+                                self.run.append_record(record)
                             loggers.scalars(step, record)
                     saved = step % cfg.checkpoint_every == 0 or end_of_epoch
                     if saved:
@@ -500,6 +497,8 @@ class Trainer:
                         break
                 if step == self.stop_at_step or self.validation["stopped"] is not None:
                     break
+            for callback in callbacks:
+                callback.on_fit_end(self, step)
         if writer and self.held_out is not None and self.validation["stopped"] is None and step == total_steps:
             v = self.validation
             if v["best_epoch"] is not None and v["best_epoch"] == v["curve"][-1][0]:
@@ -694,10 +693,10 @@ class Trainer:
                  f"{saved['decay_epochs']} -> {cfg.decay_epochs}): from step {step} the learning rate is "
                  f"{base * factor:g}, {shape}")
 
-    def _save_visuals(self, method: nn.Module, ctx: Any, step: int) -> None:
+    def _save_visuals(self, method: nn.Module, ctx: Any, step: int) -> Path:
         with torch.no_grad():
             rows = [t.detach().float().cpu() for t in method.visuals(ctx)]
-        save_grid(rows, self.run_dir / "samples" / f"step_{step:07d}.png")
+        return save_grid(rows, self.run.sample_grid(step))
 
 
 def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str = "cpu") -> nn.Module:
@@ -713,7 +712,7 @@ def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str 
     method = build_method(recipe)
     if not method.trainable:
         return method.to(device).eval()
-    path = Path(run_dir) / "checkpoints" / "last.pt"
+    path = RunDir(run_dir).last_checkpoint
     state = load_checkpoint(path, map_location="cpu")
     try:
         method.load_state_dict(state["method"])

@@ -26,9 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from domadapt.config import bounded
-from domadapt.data.base import DataSource, TensorImages, check_split
-from domadapt.errors import DataError
+from domadapt.plugin import DataError, DataSource, TensorImages, bounded, check_split
 
 __all__ = ["MNISTSource", "USPSSource", "MlxtendMNISTSource", "OptdigitsSource", "split_indices"]
 

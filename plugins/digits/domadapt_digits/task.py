@@ -27,10 +27,8 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
-from domadapt.config import bounded
-from domadapt.errors import DataError, RecipeError, TrainingError
-from domadapt.tasks import PROTOCOL_TITLES, ReportFigure, ReportSection, Task, TaskEnv, TaskResult
-from domadapt.train.trainer import make_adam
+from domadapt.plugin import (PROTOCOL_TITLES, DataError, RecipeError, ReportFigure, ReportSection, Task, TaskEnv,
+                             TaskResult, TrainingError, bounded, make_adam)
 
 from .metrics import accuracy, confusion_matrix, json_floats, per_class_accuracy
 from .nets import create_classifier
@@ -302,7 +300,7 @@ class ClassificationTask(Task):
     @classmethod
     def conformance_recipe(cls, workdir):
         """The kit's tiny identity recipe on generated squares and discs, with one epoch of LeNet heads."""
-        from domadapt.testing import tiny_recipe_data
+        from domadapt.plugin import tiny_recipe_data
 
         return tiny_recipe_data(method={"name": "identity"}, losses={},
                                 train={"device": "cpu", "epochs": 1, "decay_epochs": 0},

@@ -21,9 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from domadapt.config import bounded
-from domadapt.data.base import DataSource, check_split
-from domadapt.errors import DataError
+from domadapt.plugin import DataError, DataSource, bounded, check_split
 
 __all__ = ["LatentImages", "LinearGaussianSource", "ColoredMNISTSource", "COLORS", "COLOR_NAMES",
            "appearance_mean", "projection", "mnist_split"]

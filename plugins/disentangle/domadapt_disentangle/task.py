@@ -32,9 +32,7 @@ import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from domadapt.config import bounded
-from domadapt.errors import DataError, RecipeError
-from domadapt.tasks import ReportFigure, ReportSection, Task, TaskEnv, TaskResult
+from domadapt.plugin import DataError, RecipeError, ReportFigure, ReportSection, Task, TaskEnv, TaskResult, bounded
 
 from .cca import CCA, canonical_correlations, pearson_matrix
 from .data import COLOR_NAMES, COLORS

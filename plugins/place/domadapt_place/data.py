@@ -44,11 +44,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from domadapt.config import bounded
-from domadapt.data.base import DataSource, check_split
-from domadapt.data.image_folder import IMAGE_EXTENSIONS, list_images
-from domadapt.data.imageio import DepthNorm, ImageHeader, image_header, read_image
-from domadapt.errors import DataError
+from domadapt.plugin import (IMAGE_EXTENSIONS, DataError, DataSource, DepthNorm, ImageHeader, bounded, check_split,
+                             image_header, list_images, read_image)
 
 __all__ = ["PlaceImages", "VPRFolderSource", "CSVPosesSource", "KAISTSource", "parse_vpr_name",
            "parse_frame_name", "load_vpr_pass", "load_frame_pass", "load_csv_pass", "check_pass_headers",

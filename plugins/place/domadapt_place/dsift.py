@@ -36,7 +36,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from domadapt.config import bounded
+from domadapt.plugin import bounded
 
 __all__ = ["DenseSIFT", "DenseSIFTFeatures", "MDII_SCALES", "dense_sift", "frame_grid", "imresize", "smooth"]
 

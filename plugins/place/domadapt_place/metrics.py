@@ -25,7 +25,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from domadapt.errors import DataError, RecipeError
+from domadapt.plugin import DataError, RecipeError
 
 __all__ = [
     "accuracy_curve", "distance_errors", "frame_accuracy", "frame_errors", "nearest_reference_distance",

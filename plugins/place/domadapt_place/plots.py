@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from domadapt.errors import DataError
+from domadapt.plugin import DataError
 
 __all__ = ["accuracy_vs_distance_png", "per_query_rows", "plot_accuracy_vs_distance", "save_match_grid",
            "write_per_query_csv"]

@@ -43,7 +43,7 @@ from typing import Any
 import faiss
 import numpy as np
 
-from domadapt.errors import DataError, RecipeError
+from domadapt.plugin import DataError, RecipeError
 
 __all__ = ["INDEXES", "ReferenceIndex", "search", "sync_threads"]
 

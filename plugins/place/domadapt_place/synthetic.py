@@ -59,10 +59,7 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
-from domadapt.config import bounded
-from domadapt.data.base import DataSource, check_split
-from domadapt.data.imageio import DepthNorm
-from domadapt.errors import DataError
+from domadapt.plugin import DataError, DataSource, DepthNorm, bounded, check_split
 
 from .data import PlaceImages, load_vpr_pass
 

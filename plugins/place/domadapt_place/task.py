@@ -40,11 +40,8 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from domadapt import registry
-from domadapt.config import bounded, build, show
-from domadapt.data.transforms import from_model_range
-from domadapt.errors import DataError, PluginError, RecipeError
-from domadapt.tasks import NATIVE, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskResult, dataset_targets
+from domadapt.plugin import (NATIVE, Batches, DataError, PluginError, RecipeError, ReportFigure, ReportSection, Task,
+                             TaskEnv, TaskResult, bounded, build, dataset_targets, from_model_range, registry, show)
 
 from . import metrics as M
 from .descriptors.base import DescriptorEnv, ImageStream

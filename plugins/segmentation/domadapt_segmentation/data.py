@@ -37,9 +37,7 @@ import torch
 from PIL import Image
 from torch.utils.data import Dataset
 
-from domadapt.data.base import DataSource, check_split
-from domadapt.data.imageio import READ_ERRORS, image_header, read_image
-from domadapt.errors import DataError
+from domadapt.plugin import READ_ERRORS, DataError, DataSource, check_split, image_header, read_image
 
 __all__ = ["CLASS_NAMES", "NUM_CLASSES", "SPLITS", "OPTIONAL_SPLITS", "MODALITIES", "MODALITY_CHANNELS",
            "MFNET_URL", "MFNET_IMAGE_SIZE", "Modality", "select_modality", "check_modality", "read_label",

@@ -72,7 +72,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from domadapt.errors import DataError, RecipeError
+from domadapt.plugin import DataError, RecipeError
 
 __all__ = [
     "CONVENTIONS", "DEFAULT_CONVENTION", "MFNET_CLASSES", "ConfusionAccumulator", "ConventionError", "MaskError",

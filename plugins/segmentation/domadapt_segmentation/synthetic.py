@@ -55,8 +55,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from domadapt.config import bounded
-from domadapt.data.base import DataSource, check_split
+from domadapt.plugin import DataSource, bounded, check_split
 
 from .data import CLASS_NAMES, NUM_CLASSES, SPLITS, Modality, check_modality
 

@@ -37,13 +37,9 @@ from typing import Any, Literal
 import torch
 import torch.nn.functional as F
 
-from domadapt import registry
-from domadapt.config import bounded
-from domadapt.data.transforms import resize, resize_target
-from domadapt.errors import DataError, RecipeError, TrainingError
-from domadapt.plugin import fused_conv
-from domadapt.tasks import NATIVE, PROTOCOL_TITLES, ReportFigure, ReportSection, Task, TaskEnv, TaskResult
-from domadapt.train.trainer import make_adam
+from domadapt.plugin import (NATIVE, PROTOCOL_TITLES, DataError, RecipeError, ReportFigure, ReportSection, Task,
+                             TaskEnv, TaskResult, TrainingError, bounded, fused_conv, make_adam, registry, resize,
+                             resize_target)
 
 from . import metrics as M
 from .data import CLASS_NAMES

@@ -15,7 +15,7 @@ from typing import Any, Callable, ClassVar
 import numpy as np
 import torch
 
-from domadapt.tasks import Batches
+from domadapt.plugin import Batches
 
 __all__ = ["Descriptor", "DescriptorEnv", "ImageStream", "TensorStream", "l2_normalise"]
 

@@ -24,8 +24,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from domadapt.config import bounded
-from domadapt.errors import DataError
+from domadapt.plugin import DataError, bounded
 
 from ..dsift import MDII_SCALES, DenseSIFT
 from .base import Descriptor, DescriptorEnv, ImageStream

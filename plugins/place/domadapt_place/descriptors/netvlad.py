@@ -31,10 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.config import bounded
-from domadapt.errors import DataError, RecipeError
-from domadapt.nets.pretrained import find_pretrained_weights
-from domadapt.train.precision import skip_unusable_triton
+from domadapt.plugin import DataError, RecipeError, bounded, find_pretrained_weights, skip_unusable_triton
 
 from .base import Descriptor, DescriptorEnv, ImageStream, l2_normalise
 
