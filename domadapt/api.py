@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import inspect
 import os
 import shutil
 import time
@@ -13,7 +12,7 @@ from typing import Any
 
 import torch
 
-from .errors import RecipeError, RunDirError
+from .errors import PluginError, RecipeError, RunDirError
 from .recipe import Recipe, load_recipe, parse_recipe
 from .rundir import RunDir, prepare_run_dir, write_json
 from .tasks import TaskEnv, TaskResult
@@ -58,11 +57,14 @@ def check_task_data(recipe: Recipe) -> None:
     written."""
     task = recipe.task.cls(recipe.task.config)
     source, target = recipe.source.cls(recipe.source.config), recipe.target.cls(recipe.target.config)
-    if "domains" in inspect.signature(task.check_data).parameters:
-        # A task that reads more than the source and target (pairs of a many-domain recipe) checks them too.
+    try:
         task.check_data(source, target, domains={spec.domain: spec.cls(spec.config) for spec in recipe.domains})
-    else:
-        task.check_data(source, target)
+    except TypeError as exc:
+        if "unexpected keyword argument 'domains'" not in str(exc):
+            raise
+        # A task written for the hook's earlier form, check_data(source, target).
+        raise PluginError(f"task {recipe.task.name!r}: check_data must take (source, target, domains=None), the "
+                          f"hook's signature (docs/plugins.md)", "domadapt.tasks", recipe.task.name) from None
 
 
 def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None, precision: Any = None,
@@ -235,7 +237,7 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     from .data.image_folder import IMAGE_EXTENSIONS, list_images
     from .data.imageio import read_image
     from .data.transforms import prepare
-    from .errors import DataError, PluginError
+    from .errors import DataError
     from .methods.base import check_domain, check_value_range
     from .train.precision import resolve_device
     from .train.trainer import load_method
@@ -261,7 +263,7 @@ def extract(run_dir: str | Path, domain: str, images: str | Path, out: str | Pat
     dev = resolve_device(device)
     method = load_method(recipe, run_dir, dev)
     try:
-        value_range = check_value_range(getattr(method, "output_range", None))
+        value_range = check_value_range(method.output_range)
     except ValueError as exc:
         raise PluginError(f"method {recipe.method.name}: output_range: {exc}", "domadapt.methods",
                           recipe.method.name) from None

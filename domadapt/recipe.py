@@ -300,6 +300,12 @@ def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type
         cls = registry.load(kind, lookup)
     except PluginError as exc:
         raise RecipeError(str(exc), where, source) from None
+    base = _base_classes().get(kind)
+    if base is not None and not (isinstance(cls, type) and issubclass(cls, base)):
+        target = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', type(cls).__name__)}"
+        raise RecipeError(f"{what} {lookup!r} resolves to {target}, which is not a subclass of "
+                          f"domadapt.plugin.{base.__name__}; a plugin subclasses its group's base class, which "
+                          f"declares the hooks the engine calls (docs/plugins.md)", where, source)
     config_cls = getattr(cls, "Config", None)
     if config_cls is None:
         if params:
@@ -309,6 +315,18 @@ def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type
     else:
         config = build(config_cls, params, path, source)
     return spec_cls(name=name, cls=cls, config=config, **extra)
+
+
+def _base_classes() -> dict[str, type]:
+    """The base class that each recipe-level group's plugins subclass (its hooks are declared there)."""
+    from .data.augmentations import Transform
+    from .data.base import DataSource
+    from .losses.base import ConstraintLoss
+    from .methods.base import Method
+    from .tasks import Task
+
+    return {"methods": Method, "losses": ConstraintLoss, "datasets": DataSource, "tasks": Task,
+            "transforms": Transform}
 
 
 def _one_line(exc: Exception) -> str:
@@ -364,7 +382,7 @@ def _resolve_domains(data_raw: dict[str, Any], source: str | None) -> tuple[list
 
 
 def _check_domain_count(method: PluginSpec, n: int, source: str | None) -> None:
-    low, high = getattr(method.cls, "domain_count", (2, 2))
+    low, high = method.cls.domain_count
     if n < low or (high is not None and n > high):
         takes = f"exactly {low}" if low == high else (f"{low} or more" if high is None else f"{low} to {high}")
         raise RecipeError(f"method {method.name!r} takes {takes} domains, the recipe gives {n}; "
@@ -400,38 +418,31 @@ def parse_recipe(data: Any, source: str | None = None) -> Recipe:
         if weight < 0:
             raise RecipeError(f"expected a non-negative number, got {show(weight)}", f"{path}.weight", source)
         spec = _resolve("losses", params, path, source, spec_cls=LossSpec, name=loss_name, weight=weight)
-        check_config = getattr(spec.cls, "check_config", None)
-        if check_config is not None:
-            check_config(spec.config, path, source)  # e.g. a perceptual loss's backbone weights are at hand
+        spec.cls.check_config(spec.config, path, source)  # e.g. a perceptual loss's backbone weights are at hand
         losses.append(spec)
-    if losses and not getattr(method.cls, "trainable", True):
+    if losses and not method.cls.trainable:
         raise RecipeError(f"method {method.name!r} has nothing to train, so it takes no losses; "
                           f"remove {', '.join(s.name for s in losses)}", "losses", source)
     produces = set(method.cls.produces())
     for spec in losses:
-        needs_for = getattr(spec.cls, "needs_for", None)
-        needs = needs_for(spec.config) if needs_for else getattr(spec.cls, "needs", ())
+        needs = spec.cls.needs_for(spec.config)
         missing = [t for t in needs if t not in produces]
         if missing:
             what = spec.name if spec.use == spec.name else f"{spec.name} (use: {spec.use})"
             raise RecipeError(
                 f"loss {what!r} needs {', '.join(missing)}, which method {method.name!r} does not produce "
                 f"(it produces: {', '.join(sorted(produces)) or 'nothing'})", f"losses.{spec.name}", source)
-    check_data = getattr(method.cls, "check_data", None)
-    if check_data is not None:
-        try:
-            check_data(data_cfg, method.config)
-        except ValueError as exc:
-            raise RecipeError(f"{_one_line(exc)} (method {method.name!r})", "data.image_size", source) from None
+    try:
+        method.cls.check_data(data_cfg, method.config)
+    except ValueError as exc:
+        raise RecipeError(f"{_one_line(exc)} (method {method.name!r})", "data.image_size", source) from None
     task = _resolve("tasks", raw.task, "task", source) if raw.task is not None else None
     train = build(TrainConfig, raw.train, "train", source)
     for spec in losses:
-        check_train = getattr(spec.cls, "check_train", None)
-        if check_train is not None:
-            try:
-                check_train(train)
-            except ValueError as exc:
-                raise RecipeError(f"{_one_line(exc)} (loss {spec.name!r})", "train.batch_size", source) from None
+        try:
+            spec.cls.check_train(train)
+        except ValueError as exc:
+            raise RecipeError(f"{_one_line(exc)} (loss {spec.name!r})", "train.batch_size", source) from None
     return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, domains=domains, method=method,
                   losses=losses, train=train, task=task, origin=source or "", augment=augment,
                   source_domain=source_domain, target_domain=target_domain)

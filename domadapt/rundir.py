@@ -73,49 +73,28 @@ class RunDir:
 
     Args:
         path: the run directory; it need not exist yet.
+
+    Attributes:
+        path, recipe_file, metrics_log, metrics_file, checkpoints, last_checkpoint, previous_checkpoint, samples,
+        report_file: the directory and the paths of its files and folders.
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self.recipe_file = self.path / RECIPE
+        self.metrics_log = self.path / METRICS_LOG
+        self.metrics_file = self.path / METRICS
+        self.checkpoints = self.path / CHECKPOINTS
+        self.last_checkpoint = self.checkpoints / LAST
+        self.previous_checkpoint = self.checkpoints / PREVIOUS
+        self.samples = self.path / SAMPLES
+        self.report_file = self.path / REPORT
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.path)!r})"
 
     def __fspath__(self) -> str:
         return str(self.path)
-
-    # ------------------------------------------------------------------------------------------- paths
-    @property
-    def recipe_file(self) -> Path:
-        return self.path / RECIPE
-
-    @property
-    def metrics_log(self) -> Path:
-        return self.path / METRICS_LOG
-
-    @property
-    def metrics_file(self) -> Path:
-        return self.path / METRICS
-
-    @property
-    def checkpoints(self) -> Path:
-        return self.path / CHECKPOINTS
-
-    @property
-    def last_checkpoint(self) -> Path:
-        return self.checkpoints / LAST
-
-    @property
-    def previous_checkpoint(self) -> Path:
-        return self.checkpoints / PREVIOUS
-
-    @property
-    def samples(self) -> Path:
-        return self.path / SAMPLES
-
-    @property
-    def report_file(self) -> Path:
-        return self.path / REPORT
 
     def sample_grid(self, step: int) -> Path:
         """The sample grid written at ``step``."""

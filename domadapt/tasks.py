@@ -356,7 +356,13 @@ class ReportSection:
 
 class Task:
     """Base class of the tasks: set ``Config`` (a dataclass of options) and implement :meth:`run`; optionally
-    :meth:`check_data` and :meth:`report_sections`."""
+    :meth:`check_data` and :meth:`report_sections`.
+
+    Class attributes:
+        Config: the dataclass of the task's options (``None``: it takes none).
+        report_figures: (glob pattern, caption) pairs of figures the task writes in its files folder, which the
+            default :meth:`report_sections` puts in the run report.
+    """
 
     Config: ClassVar[type | None] = None
     # Figures the task writes in its files folder, as (glob pattern, caption) pairs: the default
@@ -374,13 +380,15 @@ class Task:
         recipe on generated squares and discs."""
         return {}
 
-    def check_data(self, source: Any, target: Any) -> None:
-        """Check the data the task will need before any training starts (``fit`` calls it before it makes the
-        run directory), raising ``DataError`` with one line naming the bad file. Default: nothing. A task that
-        uses more of the recipe's domains than its source and target may take a keyword ``domains`` (name ->
-        data source) too, and ``fit`` passes it."""
+    def check_data(self, source: Any, target: Any, domains: dict[str, Any] | None = None) -> None:
+        """Check the data the task will need before any training starts (``fit`` and ``eval`` call it before
+        anything is trained or written), raising ``DataError`` with one line naming the bad file. ``source`` and
+        ``target`` are the task's two data sources; ``domains`` maps every domain name of the recipe to its data
+        source (for a task that uses more than two). Default: nothing."""
 
     def run(self, env: TaskEnv) -> TaskResult:  # pragma: no cover - interface
+        """Fit and score the task's heads on the trained method (``env.method``) after training: its protocols'
+        rows and details, which ``fit`` saves in ``metrics.json`` and prints as the table."""
         raise NotImplementedError
 
     def report_sections(self, result: TaskResult, files: Path) -> list[ReportSection]:

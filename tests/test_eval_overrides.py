@@ -21,7 +21,7 @@ from domadapt import registry
 from domadapt.api import eval_recipe, evaluate, fit
 from domadapt.cli import app
 from domadapt.config import bounded
-from domadapt.errors import DataError, DomadaptError, RecipeError
+from domadapt.errors import DataError, DomadaptError, PluginError, RecipeError
 from domadapt.hardware import cpu_info
 from domadapt.recipe import parse_recipe
 from domadapt.tasks import Task, TaskResult
@@ -55,7 +55,7 @@ class PickyTask(ProbeTask):
 
     checked: list = []
 
-    def check_data(self, source, target):
+    def check_data(self, source, target, domains=None):
         PickyTask.checked.append((source, target))
         raise DataError("route/poses.csv: frame_0007.png has no position")
 
@@ -216,6 +216,19 @@ def test_check_data_failing_in_fit_leaves_no_run_directory(tmp_path):
     res = runner.invoke(app, ["fit", str(recipe_file), "--out", str(tmp_path / "run"), "--quiet"])
     assert res.exit_code == 1 and "frame_0007.png has no position" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+class OldSignatureTask(ProbeTask):
+    def check_data(self, source, target):  # the hook's earlier form, without domains
+        pass
+
+
+def test_a_check_data_without_domains_is_named_as_the_plugins_error(tmp_path):
+    registry.register("tasks", "old_signature", OldSignatureTask)
+    data = tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "old_signature"})
+    with pytest.raises(PluginError, match=r"task 'old_signature': check_data must take \(source, target, domains"):
+        fit(parse_recipe(data), tmp_path / "run", show_progress=False)
     assert not (tmp_path / "run").exists()
 
 

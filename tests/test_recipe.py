@@ -10,6 +10,7 @@ import yaml
 
 from domadapt import registry
 from domadapt.errors import RecipeError
+from domadapt.losses.base import ConstraintLoss
 from domadapt.recipe import apply_overrides, dump_recipe, load_recipe, parse_recipe
 from domadapt.testing import tiny_recipe_data
 
@@ -292,10 +293,26 @@ def test_identity_method_takes_no_losses_and_no_options():
     assert e.path == "method" and "takes no options" in str(e)
 
 
-class PixelMeanLoss:
+class PixelMeanLoss(ConstraintLoss):
     """A loss whose needs every method produces (only the inputs)."""
 
     needs = ("x_a", "x_b")
+
+
+class NotALoss:
+    """Has a loss's attributes but not its base class (whose hooks the engine calls)."""
+
+    needs = ("x_a",)
+
+
+def test_a_plugin_that_is_not_its_groups_subclass_is_refused_at_its_key():
+    registry.register("losses", "not_a_loss", NotALoss)
+    try:
+        e = parse_error(tiny_recipe_data(losses={"not_a_loss": {}}))
+        assert e.path == "losses.not_a_loss"
+        assert "NotALoss" in str(e) and "domadapt.plugin.ConstraintLoss" in str(e)
+    finally:
+        registry.refresh(registrations=True)
 
 
 @pytest.fixture()

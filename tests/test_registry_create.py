@@ -17,6 +17,7 @@ from domadapt import registry
 from domadapt.cli import app
 from domadapt.config import bounded, build
 from domadapt.errors import PluginError, RecipeError
+from domadapt.losses.base import ConstraintLoss
 from domadapt.recipe import parse_recipe
 from domadapt.testing import tiny_recipe_data
 # The fake discovery and the clean registry of test_registry.py.
@@ -27,7 +28,7 @@ METHODS = "domadapt.methods"
 REAL_DISCOVERY = registry._iter_entry_points
 
 
-class TVSmooth:
+class TVSmooth(ConstraintLoss):
     """A loss as a plugin author writes it: a nested ``Config`` with a bound, a ``Literal`` and a ``check()``."""
 
     @dataclass
@@ -38,9 +39,6 @@ class TVSmooth:
         def check(self):
             if self.mode == "l2" and self.p > 2:
                 raise ValueError("p above 2 needs mode l1")
-
-    def __init__(self, config=None):
-        self.config = config if config is not None else self.Config()
 
 
 class OtherTV(TVSmooth):

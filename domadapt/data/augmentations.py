@@ -56,6 +56,9 @@ class Transform:
 
     Subclasses set ``Config`` (a dataclass of options, every field with a default) when they have options and
     implement :meth:`__call__`, drawing all their randomness from the generator they are given.
+
+    Class attributes:
+        Config: the dataclass of the transform's options (``None``: it takes none).
     """
 
     Config: ClassVar[type | None] = None

@@ -66,6 +66,13 @@ class DataSource:
 
     Raises (from :meth:`load`):
         DataError: when the files are missing or not in the published layout, saying where they should be.
+
+    Class attributes:
+        Config: the dataclass of the source's options (``None``: it takes none).
+        description: one line saying what the data are (``domadapt plugins`` shows it; a stand-in says so).
+        num_classes: the number of classes of its targets, for a classification source (else ``None``).
+        class_names: the classes' names, in class-id order (else ``None``).
+        splits: the splits :meth:`load` accepts; training reads ``train``.
     """
 
     Config: ClassVar[type | None] = None
@@ -79,6 +86,8 @@ class DataSource:
         self.config = config if config is not None or self.Config is None else self.Config()
 
     def load(self, split: str) -> Dataset:  # pragma: no cover - interface
+        """The items of ``split`` (one of :attr:`splits`): a dataset of ``(image, target)``, each image a floating
+        (C, H, W) tensor in [0, 1]."""
         raise NotImplementedError
 
     @classmethod

@@ -28,6 +28,11 @@ class ConstraintLoss(nn.Module):
     :meth:`discriminator_loss`; a loss that keeps state across steps (an image pool) implements
     :meth:`seed_state` (to draw from its own generators), :meth:`extra_state_dict` and
     :meth:`load_extra_state_dict` so checkpoints can hold it.
+
+    Class attributes:
+        needs: the names of the context tensors the loss reads (see :meth:`needs_for`).
+        Config: the dataclass of the loss's options (``None``: it takes none).
+        uses_discriminators: whether the loss trains discriminators (:meth:`discriminator_loss`).
     """
 
     needs: ClassVar[tuple[str, ...]] = ()
@@ -40,8 +45,21 @@ class ConstraintLoss(nn.Module):
 
     @classmethod
     def needs_for(cls, config: Any) -> tuple[str, ...]:
-        """The tensors this loss needs with the given options (``needs`` unless an option adds some)."""
+        """The tensors this loss needs with the given options (``needs`` unless an option adds some). The recipe
+        loader checks them against what the method produces."""
         return cls.needs
+
+    @classmethod
+    def check_config(cls, config: Any, path: str, source: str | None = None) -> None:
+        """Check the loss's options beyond their types when a recipe is loaded (for example that pretrained
+        weights are at hand), raising ``RecipeError`` at ``path`` (the loss's key path) of ``source`` (the recipe
+        file). Default: nothing."""
+
+    @classmethod
+    def check_train(cls, train: Any) -> None:
+        """Check the recipe's training options (``train``, a ``TrainConfig``) that this loss depends on (a batch
+        statistic needs more than one image), raising ``ValueError`` saying why; the recipe loader reports it at
+        ``train.batch_size``. Default: nothing."""
 
     @classmethod
     def conformance_example(cls, workdir: Path) -> dict[str, Any]:
@@ -51,6 +69,8 @@ class ConstraintLoss(nn.Module):
         return {}
 
     def forward(self, ctx: Any) -> dict[str, torch.Tensor]:  # pragma: no cover - interface
+        """The loss's terms for one training step, each a scalar tensor, by direction (``{"A": ..., "B": ...}``)
+        or term name; the objective adds their sum times the recipe weight, and the log records each term."""
         raise NotImplementedError
 
     def discriminator_loss(self, ctx: Any) -> dict[str, torch.Tensor]:

@@ -167,6 +167,17 @@ class Method(nn.Module):
     Args:
         config: an instance of ``Config`` (or ``None`` for its defaults).
         channels: the number of image channels of both domains.
+
+    Class attributes:
+        Config: the dataclass of the method's options (``None``: it takes none).
+        Context: the dataclass of one training step's lazy tensors; its fields and cached properties are what
+            the method ``produces`` for losses.
+        trainable: whether there are nets to train (``False``: the recipe may name no losses and ``fit`` skips
+            training, as for ``identity``).
+        domain_count: how many domains the method takes, (at least, at most); ``None`` for no upper bound.
+        output_range: the range of :meth:`encode`'s output (see the module docstring); ``None`` makes ``extract``
+            guess it from each output's values.
+        takes_image_size: whether the constructor takes ``image_size`` (the trainer passes the recipe's).
     """
 
     Config: ClassVar[type | None] = None
@@ -178,6 +189,9 @@ class Method(nn.Module):
     # ``NONNEGATIVE`` for invariant images, ``UNBOUNDED`` for feature maps. ``None`` (undeclared) makes
     # ``extract`` guess it from each output's values.
     output_range: ClassVar[ValueRange | None] = None
+    # Whether the constructor takes ``image_size`` (nets whose shapes depend on it, such as FDN's linear toy): the
+    # trainer then passes the recipe's (height, width).
+    takes_image_size: ClassVar[bool] = False
 
     def __init__(self, config: Any = None, channels: int = 3):
         super().__init__()

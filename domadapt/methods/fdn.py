@@ -158,6 +158,8 @@ class FDNMethod(Method):
         recognition nets are checked against the reference code's in tests/test_fdn_nets.py."""
         return {"arch": "mnist", "place_channels": 4, "appearance_dim": 2}
 
+    takes_image_size = True
+
     def __init__(self, config=None, channels: int = 3, image_size=None):
         super().__init__(config, channels)
         c = self.config

@@ -21,7 +21,6 @@ or from the previous one (``previous.pt``) when ``last.pt`` cannot be read.
 
 from __future__ import annotations
 
-import inspect
 import math
 import os
 import random
@@ -58,12 +57,10 @@ def build_method(recipe: Recipe) -> nn.Module:
     names."""
     torch.manual_seed(recipe.seed)
     extra = {}
-    if "image_size" in inspect.signature(recipe.method.cls).parameters:
+    if recipe.method.cls.takes_image_size:
         extra["image_size"] = size_hw(recipe.data.image_size)  # nets whose shapes depend on it (FDN's linear toy)
     method = recipe.method.cls(recipe.method.config, channels=recipe.data.channels, **extra)
-    set_domains = getattr(method, "set_domains", None)
-    if set_domains is not None:
-        set_domains(recipe.domain_names)
+    method.set_domains(recipe.domain_names)
     return method
 
 

@@ -253,7 +253,7 @@ class SegmentationTask(Task):
                 "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
                 "task": {"epochs": 1, "batch_size": 4, "overlays": 2, "repeats": 1, "test_splits": ["test"]}}
 
-    def check_data(self, source: Any, target: Any) -> None:
+    def check_data(self, source: Any, target: Any, domains: dict[str, Any] | None = None) -> None:
         """Every split the protocols read exists, has images with masks of the images' size and class ids in the
         class list (the sources' own ``check`` where they have one): one line naming the file otherwise, before
         any training."""
