@@ -43,8 +43,8 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
                   precision: Any = None, progress: Any = None, log: Any = None) -> TaskEnv:
     return TaskEnv(
         method=method, method_name=recipe.method.name,
-        source=recipe.source.cls(recipe.source.config), target=recipe.target.cls(recipe.target.config),
-        domains={spec.domain: spec.cls(spec.config) for spec in recipe.domains},
+        source=recipe.source.build(), target=recipe.target.build(),
+        domains={spec.domain: spec.build() for spec in recipe.domains},
         source_domain=recipe.source_domain, target_domain=recipe.target_domain,
         image_size=recipe.data.image_size, channels=recipe.data.channels, interpolation=recipe.data.interpolation,
         device=device, seed=recipe.seed,
@@ -55,10 +55,10 @@ def make_task_env(recipe: Recipe, method: Any, device: torch.device, run_dir: Pa
 def check_task_data(recipe: Recipe) -> None:
     """The recipe's task checks the data it will need (``Task.check_data``), before anything is trained or
     written."""
-    task = recipe.task.cls(recipe.task.config)
-    source, target = recipe.source.cls(recipe.source.config), recipe.target.cls(recipe.target.config)
+    task = recipe.task.build()
+    source, target = recipe.source.build(), recipe.target.build()
     try:
-        task.check_data(source, target, domains={spec.domain: spec.cls(spec.config) for spec in recipe.domains})
+        task.check_data(source, target, domains={spec.domain: spec.build() for spec in recipe.domains})
     except TypeError as exc:
         if "unexpected keyword argument 'domains'" not in str(exc):
             raise
@@ -73,7 +73,7 @@ def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | 
     spec = recipe.task
     if spec is None:
         raise RecipeError("the recipe names no task; add a 'task' section or pass --task", "task")
-    task = spec.cls(spec.config)
+    task = spec.build()
     env = make_task_env(recipe, method, device, run_dir, precision, progress, log)
     return task.run(env)
 

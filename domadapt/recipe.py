@@ -169,6 +169,11 @@ class PluginSpec:
     cls: Any = field(repr=False)
     config: Any
 
+    def build(self, **kwargs: Any) -> Any:
+        """A new instance of the plugin with the recipe's options (``kwargs``: what its group's constructor takes
+        besides the config, such as a method's ``channels``)."""
+        return self.cls(self.config, **kwargs)
+
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, **(to_dict(self.config) or {})}
 

@@ -239,6 +239,11 @@ class Method(nn.Module):
         """The nets the discriminator optimiser trains."""
         return {}
 
+    def image_discriminators(self) -> dict[str, nn.Module]:
+        """The image discriminator of each domain, ``{"A": ..., "B": ...}``, that a :class:`TranslationContext`
+        hands the adversarial loss. Default: none (a method whose context is not a translation's)."""
+        return {}
+
     def encode(self, x: torch.Tensor, domain: str) -> torch.Tensor:  # pragma: no cover - interface
         """Map images of ``domain`` (a recipe domain name; "A" / "B" for the task's source / target of a
         two-domain recipe), in [-1, 1], to the representation the tasks consume."""

@@ -185,7 +185,7 @@ def _task_sections(run: RunData) -> tuple[list[dict[str, Any]], list[str]]:
     if run.recipe is None or run.recipe.task is None or not run.metrics or "rows" not in run.metrics:
         return [], []
     try:
-        task = run.recipe.task.cls(run.recipe.task.config)
+        task = run.recipe.task.build()
         sections = task.report_sections(TaskResult.from_dict(run.metrics), run.run_dir)
     except Exception as exc:  # a task's figure code must not cost the rest of the report
         return [], [f"the task {run.recipe.task.name!r} could not draw its report section: {type(exc).__name__}: "

@@ -59,7 +59,7 @@ def build_method(recipe: Recipe) -> nn.Module:
     extra = {}
     if recipe.method.cls.takes_image_size:
         extra["image_size"] = size_hw(recipe.data.image_size)  # nets whose shapes depend on it (FDN's linear toy)
-    method = recipe.method.cls(recipe.method.config, channels=recipe.data.channels, **extra)
+    method = recipe.method.build(channels=recipe.data.channels, **extra)
     method.set_domains(recipe.domain_names)
     return method
 
@@ -67,7 +67,7 @@ def build_method(recipe: Recipe) -> nn.Module:
 def build_losses(recipe: Recipe, device: torch.device | str) -> list[tuple[str, float, nn.Module]]:
     """``(name, weight, loss)`` for every loss of the recipe, on ``device`` (a loss may hold buffers or a frozen
     network: a perceptual loss's backbone)."""
-    return [(spec.name, spec.weight, spec.cls(spec.config).to(device)) for spec in recipe.losses]
+    return [(spec.name, spec.weight, spec.build().to(device)) for spec in recipe.losses]
 
 
 def trainable_loss_parameters(loss: nn.Module) -> dict[str, nn.Parameter]:
@@ -237,11 +237,11 @@ class Trainer:
 
     def _data(self) -> UnalignedPairs:
         r = self.recipe
-        domains = [spec.cls(spec.config).load("train") for spec in r.domains]
+        domains = [spec.build().load("train") for spec in r.domains]
         cfg = r.train
         per_step = cfg.batch_size * self.world
         length = cfg.steps_per_epoch * per_step if cfg.steps_per_epoch else None
-        transforms = [spec.cls(spec.config) for spec in r.augment]
+        transforms = [spec.build() for spec in r.augment]
         self.held_out = None
         if cfg.val_fraction:
             domains, held = self._hold_out(domains)
