@@ -26,6 +26,7 @@ from .data.transforms import from_model_range, resize, resize_target
 from .errors import CheckpointError, DataError, DomadaptError, PluginError, RecipeError, RunDirError, TrainingError
 from .examples import tiny_recipe_data
 from .hardware import Capability, cpu_info, cpu_summary, fused_conv, fused_conv_op, native_bf16, skip_unusable_triton
+from .head_training import HeadTraining
 from .losses.base import ConstraintLoss
 from .methods.base import (MODEL_RANGE, NONNEGATIVE, UNBOUNDED, Context, Method, TranslationContext, VisualRow,
                            check_domain, input_labels)
@@ -47,7 +48,7 @@ __all__ = [
     "ResnetGenerator", "NLayerDiscriminator", "InvariantModel", "init_weights", "VisualRow", "input_labels",
     "MODEL_RANGE", "NONNEGATIVE", "UNBOUNDED", "check_domain",
     # tasks: protocols, batches, report sections, training heads
-    "NATIVE", "PROTOCOL_TITLES", "Batches", "dataset_targets", "ReportSection", "ReportFigure", "make_adam",
+    "NATIVE", "PROTOCOL_TITLES", "Batches", "dataset_targets", "ReportSection", "ReportFigure", "HeadTraining", "make_adam",
     "find_pretrained_weights",
     # what this machine offers the fast paths
     "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op", "skip_unusable_triton",

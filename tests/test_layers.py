@@ -22,6 +22,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("registry",),
     ("data", "nets"),
     ("methods", "losses", "tasks"),
+    ("head_training",),
     ("recipe", "plugin"),
     ("rundir",),
     ("train",),  # the engine

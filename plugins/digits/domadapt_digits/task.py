@@ -19,7 +19,6 @@ nondeterministic GPU kernels). Heads train under the run's mixed precision unles
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -27,8 +26,8 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
-from domadapt.plugin import (PROTOCOL_TITLES, DataError, RecipeError, ReportFigure, ReportSection, Task, TaskEnv,
-                             TaskResult, TrainingError, bounded, make_adam)
+from domadapt.plugin import (PROTOCOL_TITLES, DataError, HeadTraining, RecipeError, ReportFigure, ReportSection, Task,
+                             TaskEnv, TaskResult, bounded)
 
 from .metrics import accuracy, confusion_matrix, json_floats, per_class_accuracy
 from .nets import create_classifier
@@ -214,49 +213,32 @@ class ClassificationTask(Task):
         n = data.train_x.shape[0]
         steps = cfg.epochs * -(-n // cfg.batch_size)
         precision = env.precision if cfg.mixed_precision and getattr(env.precision, "dtype", None) else None
-        # Reduced precision runs convolutions fastest channels_last (AMX on CPU, tensor cores on CUDA).
-        layout = torch.channels_last if precision is not None else torch.contiguous_format
-        autocast = precision.autocast if precision is not None else contextlib.nullcontext
-        scaler = torch.amp.GradScaler(device.type, enabled=precision is not None and precision.uses_scaler)
-        if device.type == "cuda":
-            rng = torch.random.fork_rng(devices=[device.index if device.index is not None else
-                                                 torch.cuda.current_device()])
-        else:
-            rng = torch.random.fork_rng(devices=[])
         title = f"classification head ({protocol})" if cfg.repeats == 1 else \
             f"classification head ({protocol}, seed {seed})"
-        progress = env.progress(title, steps) if env.progress else None
-        # fork_rng: seeding for the head must not change the random state of the caller (the core's run).
-        with rng, (progress if progress is not None else contextlib.nullcontext()) as bar:
-            torch.manual_seed(seed)
+        # The head is seeded inside the block and the caller's random state (the core's run) restored after it;
+        # under reduced precision it runs channels_last (AMX on CPU, tensor cores on CUDA).
+        with HeadTraining(f"classification head ({protocol})", steps, device, precision=precision,
+                          progress=env.progress, seed=seed, title=title) as run:
+            layout = run.layout
             shuffle = torch.Generator().manual_seed(seed)
             head = create_classifier(cfg.net, in_channels=data.train_x.shape[1], num_classes=num_classes,
                                      image_size=tuple(data.train_x.shape[-2:])).to(device).float()
             head = head.to(memory_format=layout)
-            opt = make_adam(head.parameters(), cfg.lr, (0.9, 0.999), device, weight_decay=cfg.weight_decay)
+            run.optimizer(head.parameters(), "adam", cfg.lr, weight_decay=cfg.weight_decay)
             for epoch in range(cfg.epochs):
                 head.train()
                 for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
                     x = data.train_x[idx]
                     if cfg.augment:
                         x = translate(x, 2, shuffle)
-                    with autocast():
+                    with run.autocast():
                         logits = head(x.to(device).contiguous(memory_format=layout))
-                    loss = F.cross_entropy(logits.float(), data.train_y[idx].to(device))
-                    if not torch.isfinite(loss):
-                        raise TrainingError(f"classification head ({protocol}): loss became {loss.item()} in "
-                                            f"epoch {epoch + 1}; try a smaller task.lr (now {cfg.lr})")
-                    opt.zero_grad(set_to_none=True)
-                    scaler.scale(loss).backward()
-                    scaler.step(opt)
-                    scaler.update()
-                    if bar is not None:
-                        bar.advance()
+                    run.step(F.cross_entropy(logits.float(), data.train_y[idx].to(device)), epoch + 1)
             # The last epoch's head is scored: no model selection on the target test set.
             head.eval()
 
             def predict(images: torch.Tensor) -> torch.Tensor:
-                with torch.no_grad(), autocast():
+                with torch.no_grad(), run.autocast():
                     return torch.cat([head(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
                                       for x in images.split(env.batch_size)])
 

@@ -37,8 +37,8 @@ from typing import Any, Literal
 import torch
 import torch.nn.functional as F
 
-from domadapt.plugin import (NATIVE, PROTOCOL_TITLES, DataError, RecipeError, ReportFigure, ReportSection, Task,
-                             TaskEnv, TaskResult, TrainingError, bounded, fused_conv, make_adam, registry, resize,
+from domadapt.plugin import (NATIVE, PROTOCOL_TITLES, DataError, HeadTraining, RecipeError, ReportFigure,
+                             ReportSection, Task, TaskEnv, TaskResult, bounded, fused_conv, registry, resize,
                              resize_target)
 
 from . import metrics as M
@@ -362,9 +362,6 @@ class SegmentationTask(Task):
         cfg = self.config
         device = torch.device(env.device)
         precision = self._precision(env)
-        layout = torch.channels_last if precision is not None else torch.contiguous_format
-        autocast = precision.autocast if precision is not None else contextlib.nullcontext
-        scaler = torch.amp.GradScaler(device.type, enabled=precision is not None and precision.uses_scaler)
         total_n = data.x.shape[0]
         held = self._held_out(protocol, total_n)
         n = total_n - held
@@ -372,25 +369,22 @@ class SegmentationTask(Task):
             raise DataError(f"protocol {protocol!r}: {n} training images, fewer than task.batch_size "
                             f"{cfg.batch_size} (the last partial batch is dropped)")
         per_epoch = n // cfg.batch_size
-        torch.manual_seed(seed)
-        shuffle = torch.Generator().manual_seed(seed)
-        head_cls = registry.load("heads", net)
-        head = head_cls(in_channels=int(data.x.shape[1]), num_classes=num_classes).to(device).float()
-        head = head.to(memory_format=layout)
-        if cfg.optimizer == "sgd":
-            opt = torch.optim.SGD(head.parameters(), lr=cfg.lr, momentum=cfg.momentum,
-                                  weight_decay=cfg.weight_decay)
-        else:
-            opt = make_adam(head.parameters(), cfg.lr, (0.9, 0.999), device, weight_decay=cfg.weight_decay)
         title = f"{net} head ({protocol})" if cfg.repeats == 1 else f"{net} head ({protocol}, seed {seed})"
-        progress = env.progress(title, cfg.epochs * per_epoch) if env.progress else None
         info: dict[str, Any] = {"epochs": 0, "train_images": n, "held_out_images": held}
         curve: list[list[float]] = []
         best, best_epoch, best_state = -math.inf, 0, None
-        with (progress if progress is not None else contextlib.nullcontext()) as bar:
+        # Seeded inside the block, the caller's random state restored after it.
+        with HeadTraining(f"segmentation head ({protocol})", cfg.epochs * per_epoch, device, precision=precision,
+                          progress=env.progress, seed=seed, title=title) as run:
+            layout = run.layout
+            shuffle = torch.Generator().manual_seed(seed)
+            head_cls = registry.load("heads", net)
+            head = head_cls(in_channels=int(data.x.shape[1]), num_classes=num_classes).to(device).float()
+            head = head.to(memory_format=layout)
+            run.optimizer(head.parameters(), cfg.optimizer, cfg.lr, momentum=cfg.momentum,
+                          weight_decay=cfg.weight_decay)
             for epoch in range(cfg.epochs):
-                for group in opt.param_groups:
-                    group["lr"] = cfg.lr * cfg.lr_decay ** epoch
+                run.set_lr(cfg.lr * cfg.lr_decay ** epoch)
                 head.train()
                 order = torch.randperm(n, generator=shuffle)[: per_epoch * cfg.batch_size]
                 loss_sum = torch.zeros((), dtype=torch.float64)
@@ -405,20 +399,12 @@ class SegmentationTask(Task):
                         ys.append(y)
                     x = torch.stack(xs).to(device).float().contiguous(memory_format=layout)
                     y = torch.stack(ys).to(device).long()
-                    with autocast():
+                    with run.autocast():
                         logits = head(x)
                     # Cross entropy over all classes, unlabeled included, as the MFNet code trains.
                     loss = F.cross_entropy(logits.float(), y)
-                    if not torch.isfinite(loss):
-                        raise TrainingError(f"segmentation head ({protocol}): loss became {loss.item()} in epoch "
-                                            f"{epoch + 1}; try a smaller task.lr (now {cfg.lr})")
-                    opt.zero_grad(set_to_none=True)
-                    scaler.scale(loss).backward()
-                    scaler.step(opt)
-                    scaler.update()
+                    run.step(loss, epoch + 1)
                     loss_sum += loss.detach().double().cpu()
-                    if bar is not None:
-                        bar.advance()
                 info["epochs"] = epoch + 1
                 if not held:
                     continue

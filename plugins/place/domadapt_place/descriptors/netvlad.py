@@ -20,7 +20,6 @@ two CPU cores in minutes at 64-128 px), ``vgg16`` cropped at conv5_3 before its 
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.plugin import DataError, RecipeError, bounded, find_pretrained_weights, skip_unusable_triton
+from domadapt.plugin import (DataError, HeadTraining, RecipeError, bounded, find_pretrained_weights,
+                             skip_unusable_triton)
 
 from .base import Descriptor, DescriptorEnv, ImageStream, l2_normalise
 
@@ -481,16 +481,16 @@ class NetVLADDescriptor(Descriptor):
         cfg = self.config
         skip_unusable_triton()  # torch.optim would import triton on a GPU-less machine (~80 MB for nothing)
         params = self._trainable()
-        if cfg.optimizer == "sgd":
-            opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-        else:
-            opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step, gamma=cfg.lr_gamma)
         per_epoch = anchors.numel() if cfg.anchors_per_epoch is None else min(cfg.anchors_per_epoch, anchors.numel())
         steps = math.ceil(per_epoch / cfg.batch_size)
-        progress = env.progress("netvlad", cfg.epochs * steps) if env.progress else contextlib.nullcontext()
-        with progress as bar:
-            for _ in range(cfg.epochs):
+        # fp32 steps (the descriptors' own autocast is inside _embed), torch's default Adam kernel; every draw is
+        # from ``gen``, so the global random state is left as it was.
+        with HeadTraining("netvlad", cfg.epochs * steps, env.device, progress=env.progress,
+                          lr_key="task.descriptor.lr") as run:
+            opt = run.optimizer(params, cfg.optimizer, cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay,
+                                fused=False)
+            sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step, gamma=cfg.lr_gamma)
+            for epoch in range(cfg.epochs):
                 cache = self._embed_all(images, env).cpu()  # refreshed once per epoch (the paper's cache)
                 order = anchors[torch.randperm(anchors.numel(), generator=gen)[:per_epoch]]
                 tuples = self.mine(cache, positives, negatives, order, gen)
@@ -507,12 +507,8 @@ class NetVLADDescriptor(Descriptor):
                     unique, inverse = torch.unique(index, return_inverse=True)
                     desc = self._embed(images[unique], env)[inverse.to(env.device)].view(len(chunk), 2 + m, -1)
                     loss = triplet_loss(desc[:, 0], desc[:, 1], desc[:, 2:], cfg.margin)
-                    opt.zero_grad(set_to_none=True)
-                    loss.backward()
-                    opt.step()
+                    run.step(loss, epoch + 1)
                     total += float(loss.detach()) * len(chunk)
-                    if bar is not None and hasattr(bar, "advance"):
-                        bar.advance(1)
                 sched.step()
                 self.epoch_losses.append(total / per_epoch)
         for p in self.trunk.parameters():

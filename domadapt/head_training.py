@@ -1,0 +1,130 @@
+"""The training of a task's head, one helper for every task: the optimiser, mixed precision, the finite-loss check,
+the progress bar and the caller's random state kept as it was.
+
+A task builds its head and its batches; the helper does the rest::
+
+    with HeadTraining("segmentation head (adapted)", steps, env.device, precision=precision,
+                      progress=env.progress, seed=seed) as run:
+        head = make_head().to(run.device).float().to(memory_format=run.layout)
+        run.optimizer(head.parameters(), "sgd", lr=0.01, momentum=0.9, weight_decay=5e-4)
+        for epoch in range(epochs):
+            run.set_lr(0.01 * 0.95 ** epoch)
+            for x, y in batches:
+                with run.autocast():
+                    logits = head(x.to(run.device).contiguous(memory_format=run.layout))
+                run.step(F.cross_entropy(logits.float(), y), epoch + 1)
+
+Inside the ``with`` block the global random generators (torch's CPU generator and the CUDA device's) are seeded
+with ``seed`` and restored on leaving, so training a head changes nothing that the caller draws afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, Callable, Iterable, Literal
+
+import torch
+
+from .errors import TrainingError
+from .optim import make_adam
+
+__all__ = ["HeadTraining"]
+
+
+class HeadTraining:
+    """One head's training (see the module docstring); a context manager.
+
+    Args:
+        name: what the head is, for errors and (unless ``title`` is given) the progress bar
+            (``"classification head (adapted)"``).
+        steps: the optimiser steps the progress bar counts to.
+        device: where the head trains.
+        precision: the run's resolved precision (``domadapt.train.precision.Precision``) to train under, or
+            ``None`` for fp32. With one, convolutions run channels_last (:attr:`layout`) under its autocast, and a
+            gradient scaler is used where it asks for one (CUDA fp16).
+        progress: a factory ``progress(description, total)`` of a context manager with ``advance()`` (a task
+            environment's), or ``None`` for no bar.
+        seed: the seed of the global random generators inside the block; ``None`` leaves them as they are.
+        isolate_rng: restore the global random generators on leaving (the caller's state is kept).
+        lr_key: the recipe key of the learning rate, named in the error a non-finite loss raises.
+        title: the progress bar's description (default: ``name``).
+    """
+
+    def __init__(self, name: str, steps: int, device: torch.device | str, *, precision: Any = None,
+                 progress: Callable[[str, int], Any] | None = None, seed: int | None = None,
+                 isolate_rng: bool = True, lr_key: str = "task.lr", title: str | None = None):
+        self.name = name
+        self.title = title or name
+        self.steps = steps
+        self.device = torch.device(device)
+        self.precision = precision
+        self.layout = torch.channels_last if precision is not None else torch.contiguous_format
+        self.scaler = torch.amp.GradScaler(self.device.type,
+                                           enabled=precision is not None and bool(precision.uses_scaler))
+        self._progress = progress
+        self.seed = seed
+        self.isolate_rng = isolate_rng
+        self.lr_key = lr_key
+        self.opt: torch.optim.Optimizer | None = None
+        self.lr = 0.0
+        self._stack: contextlib.ExitStack | None = None
+        self._bar: Any = None
+
+    def __enter__(self) -> HeadTraining:
+        stack = contextlib.ExitStack()
+        if self.isolate_rng:
+            cuda = self.device.type == "cuda"
+            index = self.device.index if self.device.index is not None else (torch.cuda.current_device()
+                                                                             if cuda else None)
+            stack.enter_context(torch.random.fork_rng(devices=[index] if cuda else []))
+        if self.seed is not None:
+            torch.manual_seed(self.seed)
+        if self._progress is not None:
+            self._bar = stack.enter_context(self._progress(self.title, self.steps))
+        self._stack = stack
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        stack, self._stack, self._bar = self._stack, None, None
+        if stack is not None:
+            stack.close()
+
+    def autocast(self) -> Any:
+        """The precision context of the head's forward pass (nothing for fp32)."""
+        return self.precision.autocast() if self.precision is not None else contextlib.nullcontext()
+
+    def optimizer(self, params: Iterable[torch.nn.Parameter], kind: Literal["adam", "sgd"], lr: float, *,
+                  weight_decay: float = 0.0, momentum: float = 0.9, betas: tuple[float, float] = (0.9, 0.999),
+                  fused: bool = True) -> torch.optim.Optimizer:
+        """Make the head's optimiser: ``sgd`` (with ``momentum``) or ``adam`` (``fused``: its fused kernel where
+        the device has one, :func:`domadapt.optim.make_adam`; else torch's default kernel)."""
+        self.lr = lr
+        if kind == "sgd":
+            self.opt = torch.optim.SGD(params, lr=lr, momentum=momentum, weight_decay=weight_decay)
+        elif fused:
+            self.opt = make_adam(params, lr, betas, self.device, weight_decay=weight_decay)
+        else:
+            self.opt = torch.optim.Adam(params, lr=lr, betas=betas, weight_decay=weight_decay)
+        return self.opt
+
+    def set_lr(self, lr: float) -> None:
+        """Set every parameter group's learning rate (a schedule by epoch)."""
+        for group in self.opt.param_groups:
+            group["lr"] = lr
+
+    def step(self, loss: torch.Tensor, epoch: int) -> None:
+        """One update from ``loss``: checked finite, then backward (scaled where the precision asks), the
+        optimiser's step and the progress bar's.
+
+        Raises:
+            TrainingError: when the loss is not finite, naming the head, the epoch and the learning rate's key.
+        """
+        if not torch.isfinite(loss):
+            raise TrainingError(f"{self.name}: loss became {loss.item()} in epoch {epoch}; try a smaller "
+                                f"{self.lr_key} (now {self.lr})")
+        self.opt.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        if self._bar is not None:
+            self._bar.advance()
