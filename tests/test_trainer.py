@@ -13,11 +13,12 @@ import torch
 import yaml
 
 from domadapt import registry
-from domadapt.api import prepare_run_dir
-from domadapt.errors import CheckpointError, TrainingError
+from domadapt.api import fit, prepare_run_dir
+from domadapt.data.base import TensorImages
+from domadapt.errors import CheckpointError, DataError, TrainingError
 from domadapt.losses.base import ConstraintLoss
 from domadapt.recipe import parse_recipe
-from domadapt.testing import ddp_fit, tiny_recipe_data
+from domadapt.testing import SyntheticShapes, ddp_fit, tiny_recipe_data
 from domadapt.train.checkpoint import load_checkpoint, save_checkpoint
 from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, Trainer, build_method, load_method
 
@@ -91,15 +92,49 @@ class _PerImage(ConstraintLoss):
         return {"A": ctx.x_a.flatten(1).mean(1) * 0}  # one value an image: not reduced to a scalar
 
 
-def test_a_loss_term_that_is_not_a_scalar_is_named_with_its_loss(tmp_path):
-    registry.register("losses", "per_image", _PerImage, distribution="tests")
+class _ReadsMore(ConstraintLoss):
+    needs = ("x_a",)
+
+    def forward(self, ctx):
+        return {"A": (ctx.x_a.mean() + ctx.x_ab.mean()) * 0}  # x_ab is not declared
+
+
+@pytest.mark.parametrize("loss, message", [
+    (_PerImage, "loss 'broken' gave term 'A' as a tensor of shape (2,), not a scalar tensor; reduce it (for example "
+                ".mean() over the batch) in the loss"),
+    (_ReadsMore, "loss 'broken' read context tensor 'x_ab', which it does not declare (its needs: x_a); add it to "
+                 "the loss's needs (or needs_for)"),
+], ids=["a term that is not a scalar", "a read it does not declare"])
+def test_a_loss_breaking_its_contract_is_stopped_on_the_first_step_naming_it(tmp_path, loss, message):
+    registry.register("losses", "broken", loss, distribution="tests")
     try:
         data = tiny_recipe_data()
-        data["losses"]["per_image"] = {"weight": 1.0}
+        data["losses"]["broken"] = {"weight": 1.0}
         with pytest.raises(TrainingError) as info:
-            _train(tmp_path, "vector", data)
+            _train(tmp_path, "broken", data)
+        assert str(info.value) == message
+    finally:
+        registry.refresh(registrations=True)
+
+
+class _Shapes255(SyntheticShapes):
+    """Squares and discs as 8-bit values (0-255): a source that forgot to divide by 255."""
+
+    def load(self, split):
+        data = super().load(split)
+        return TensorImages(data.images * 255, data.labels)
+
+
+def test_a_source_giving_8_bit_values_is_said_on_the_first_batch_not_trained_on(tmp_path):
+    registry.register("datasets", "shapes_255", _Shapes255, distribution="tests")
+    try:
+        data = tiny_recipe_data()
+        data["data"]["target"] = {**data["data"]["target"], "name": "shapes_255"}
+        with pytest.raises(DataError) as info:
+            fit(parse_recipe(data), tmp_path / "run", show_progress=False)
         message = str(info.value)
-        assert "'per_image'" in message and "'A'" in message and "shape (2,)" in message and "scalar" in message
+        assert "'shapes_255' (domain B)" in message and "[0, 1]" in message and "255" in message
+        assert not (tmp_path / "run").exists()  # nothing trained, nothing left behind
     finally:
         registry.refresh(registrations=True)
 

@@ -92,6 +92,27 @@ def _check_term(value: Any, loss: str, term: str) -> None:
                             f"example .mean() over the batch) in the loss")
 
 
+class _DeclaredReads:
+    """A step's context as one loss sees it on the run's first step: reading a tensor that the loss does not
+    declare (``needs_for``) is its error, said at once (a lazy context would otherwise compute it silently)."""
+
+    _ALWAYS = frozenset({"method", "domains", "discriminators"})
+
+    def __init__(self, ctx: Any, loss: str, needs: tuple[str, ...]):
+        self._ctx, self._loss, self._allowed = ctx, loss, set(needs) | self._ALWAYS
+
+    def __getattr__(self, item: str) -> Any:
+        if item.startswith("__") or item in self._allowed:
+            return getattr(self._ctx, item)
+        declared = ", ".join(sorted(self._allowed - self._ALWAYS)) or "nothing"
+        raise TrainingError(f"loss {self._loss!r} read context tensor {item!r}, which it does not declare (its "
+                            f"needs: {declared}); add it to the loss's needs (or needs_for)")
+
+
+def _view(ctx: Any, name: str, loss: Any, check: bool) -> Any:
+    return _DeclaredReads(ctx, name, tuple(loss.needs_for(loss.config))) if check else ctx
+
+
 class GeneratorStep(nn.Module):
     """Forward of the generator update: the context, every loss term, their weighted sum.
 
@@ -106,17 +127,19 @@ class GeneratorStep(nn.Module):
         self.loss_nets = nn.ModuleDict({n: l for n, _, l in losses if trainable_loss_parameters(l)})
         self._method = [method]  # a list, so the method is not registered as a submodule
         self.losses = losses
+        self.check_reads = True  # the first step checks that each loss reads only what it declares
 
     def forward(self, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str] = ("A", "B")):
         ctx = self._method[0].context(x_a, x_b, domains)
         total = x_a.new_zeros((), dtype=torch.float32)
         terms: dict[str, torch.Tensor] = {}
         for name, weight, loss in self.losses:
-            for direction, value in loss(ctx).items():
+            for direction, value in loss(_view(ctx, name, loss, self.check_reads)).items():
                 _check_term(value, name, direction)
                 terms[f"{name}_{direction}"] = value.detach()
                 if weight:
                     total = total + weight * value.float()
+        self.check_reads = False
         return total, terms, ctx
 
 
@@ -127,15 +150,17 @@ class DiscriminatorStep(nn.Module):
         super().__init__()
         self.nets = nn.ModuleDict(method.discriminator_nets())
         self.losses = [(n, w, l) for n, w, l in losses if l.uses_discriminators]
+        self.check_reads = True
 
     def forward(self, ctx):
         total = ctx.x_a.new_zeros((), dtype=torch.float32)
         terms: dict[str, torch.Tensor] = {}
         for name, weight, loss in self.losses:
-            for key, value in loss.discriminator_loss(ctx).items():
+            for key, value in loss.discriminator_loss(_view(ctx, name, loss, self.check_reads)).items():
                 _check_term(value, name, key)
                 terms[key] = value.detach()
                 total = total + value.float()
+        self.check_reads = False
         return total, terms
 
 
@@ -411,6 +436,7 @@ class Trainer:
         log_counts: dict[str, int] = {}  # terms are averaged over the steps that computed them
         log_count, t_log = 0, time.perf_counter()
         names = r.domain_names
+        checked_range = False
         method.train()
         with progress, self._stop, loggers:
             for callback in callbacks:
@@ -418,6 +444,9 @@ class Trainer:
             while step < total_steps:
                 epoch, in_epoch = divmod(step, self.steps_per_epoch)
                 for x_a, x_b, pair in self._loader(pairs, epoch, in_epoch):
+                    if not checked_range:
+                        self._check_range(x_a, x_b, pair)
+                        checked_range = True
                     x_a, x_b = self._to_device(x_a), self._to_device(x_b)
                     domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
                     if step % cfg.critic_steps == 0:
@@ -533,6 +562,17 @@ class Trainer:
         # sit in memory through the other update and the next forward pass.
         opt.zero_grad(set_to_none=True)
         return value
+
+    def _check_range(self, x_a: torch.Tensor, x_b: torch.Tensor, pair: torch.Tensor) -> None:
+        """The first batch's images are in the model range [-1, 1], as data sources in [0, 1] give them (with room
+        for a bicubic resize's overshoot); a source that gives 8-bit values (0-255) is said here, not trained on."""
+        for x, index in ((x_a, int(pair[0, 0])), (x_b, int(pair[0, 1]))):
+            low, high = float(x.min()), float(x.max())
+            if not (math.isfinite(low) and math.isfinite(high)) or low < -1.5 or high > 1.5:
+                spec = self.recipe.domains[index]
+                raw = f"{(low + 1) / 2:.4g} to {(high + 1) / 2:.4g}"
+                raise DataError(f"data source {spec.name!r} (domain {spec.domain}) gives images of values {raw}; a "
+                                f"data source's images are floats in [0, 1] (8-bit values divided by 255)")
 
     def _to_device(self, x: torch.Tensor) -> torch.Tensor:
         x = x.to(self.device, non_blocking=True)
