@@ -347,7 +347,7 @@ def _link(heading: str) -> str:
 
 def _recipe_sections() -> list[str]:
     from . import recipe
-    from .recipe import DataConfig, LossSpec, TrainConfig, _RecipeFile
+    from .recipe.schema import DataConfig, LossSpec, TrainConfig, _RecipeFile
 
     groups = {kind: title for kind, title, _ in _GROUPS}
     top = {f.name: f for f in dataclasses.fields(_RecipeFile)}
