@@ -33,7 +33,7 @@ from .methods.base import (MODEL_RANGE, NONNEGATIVE, UNBOUNDED, Context, Method,
 from .nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
 from .nets.pretrained import find_pretrained_weights
 from .optim import make_adam
-from .registry import create, temporary
+from .registry import PluginGroup, create, temporary
 from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskResult,
                     dataset_targets)
 
@@ -53,7 +53,7 @@ __all__ = [
     # what this machine offers the fast paths
     "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op", "skip_unusable_triton",
     # plugins of other plugins (a task's descriptors), building and testing
-    "registry", "create", "temporary", "tiny_recipe_data",
+    "registry", "create", "temporary", "PluginGroup", "tiny_recipe_data",
     # errors
     "DomadaptError", "RecipeError", "DataError", "PluginError", "CheckpointError", "TrainingError", "RunDirError",
 ]

@@ -46,9 +46,17 @@ _GROUPS = (
      "named by `name` in `data.source`, `data.target` and `data.domains`"),
     ("tasks", "Task plugins", "named by `task.name`"),
     ("transforms", "Transform plugins", "named by `name` in the items of `data.augment`"),
-    ("descriptors", "Descriptor plugins", "named in a task's options (`place_recognition`'s `descriptor`)"),
-    ("heads", "Head plugins", "named in a task's options (`segmentation`'s `net`)"),
 )
+
+
+def _groups() -> list[tuple[str, str, str]]:
+    """The core's groups, then those this repository's distributions declare (``domadapt.groups``), by kind."""
+    out = list(_GROUPS)
+    for kind in sorted(set(registry.groups()) - {k for k, _, _ in _GROUPS}):
+        info, distribution = registry.group_info(kind)
+        if info is not None and distribution in DISTRIBUTIONS:
+            out.append((kind, info.title, info.named_by))
+    return out
 
 Row = tuple[str, str, str, str, str]  # key, type, default, bounds, description (each already Markdown)
 
@@ -349,7 +357,7 @@ def _recipe_sections() -> list[str]:
     from . import recipe
     from .recipe.schema import DataConfig, LossSpec, TrainConfig, _RecipeFile
 
-    groups = {kind: title for kind, title, _ in _GROUPS}
+    groups = {kind: title for kind, title, _ in _groups()}
     top = {f.name: f for f in dataclasses.fields(_RecipeFile)}
     method_default = (_RecipeFile().method or {}).get("name")
     sections = {"data": "`data`", "method": "`method`", "losses": "`losses`", "train": "`train`",
@@ -426,7 +434,7 @@ def _plugins(kind: str) -> list[tuple[registry.PluginRecord, Any]]:
 
 def _plugin_sections() -> list[str]:
     blocks: list[str] = []
-    for kind, title, named_by in _GROUPS:
+    for kind, title, named_by in _groups():
         plugins = _plugins(kind)
         blocks += [f"## {title}", f"Entry-point group `{registry.scan(kind).group}`; {named_by}."]
         if not plugins:

@@ -9,6 +9,7 @@ report it. :func:`create` validates options through the config builder a recipe 
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import fnmatch
@@ -28,16 +29,28 @@ except ImportError:  # pragma: no cover - the tests set it to None instead
 from domadapt.config import build, key_path, show, to_dict
 from domadapt.errors import PluginError, RecipeError
 
-_KIND_NAMES = ("methods", "losses", "datasets", "tasks", "descriptors", "heads", "transforms")
-GROUPS: dict[str, str] = {kind: f"domadapt.{kind}" for kind in _KIND_NAMES}  # "losses" -> "domadapt.losses"
+# The groups a recipe names plugins of; a plugin distribution may declare groups of its own (its plugins'
+# plugins, such as the place task's descriptors) as entry points of GROUPS_GROUP: name = the kind, value = a
+# PluginGroup that describes it. GROUPS holds the core's and, once they are read, the declared ones.
+CORE_KINDS = ("methods", "losses", "datasets", "tasks", "transforms")
+GROUPS_GROUP = "domadapt.groups"
+GROUPS: dict[str, str] = {kind: f"domadapt.{kind}" for kind in CORE_KINDS}  # "losses" -> "domadapt.losses"
 AUTOLOAD_ENV = "DOMADAPT_NO_PLUGIN_AUTOLOAD"
 CORE_DISTRIBUTION = "domadapt"
 LOCAL = "<local>"
 UNKNOWN_DISTRIBUTION = "<unknown distribution>"
-_KINDS = {group: kind for kind, group in GROUPS.items()}
 _NAMED = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)  # can be passed by keyword
 _POSITIONAL = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
 T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class PluginGroup:
+    """What a distribution says about an entry-point group it declares (``domadapt.groups``): a title and where a
+    recipe names its plugins, for the reference (docs/reference.md) and ``domadapt plugins``."""
+
+    title: str
+    named_by: str
 
 
 @dataclass
@@ -82,8 +95,9 @@ class _Entry:
 
 
 _scanned: dict[str, list[_Entry]] = {}  # group -> its entry points, as scanned
-_local: dict[str, dict[str, _Entry]] = {group: {} for group in GROUPS.values()}  # register()
-_overrides: dict[str, dict[str, _Entry]] = {group: {} for group in GROUPS.values()}  # temporary()
+_local: dict[str, dict[str, _Entry]] = collections.defaultdict(dict)  # register(), by group
+_overrides: dict[str, dict[str, _Entry]] = collections.defaultdict(dict)  # temporary(), by group
+_declared: dict[str, _Entry] | None = None  # kind -> the entry point that declares its group, once read
 _broken: dict[tuple[str, str], PluginRecord] = {}  # (group, name) -> the record of a failed import
 _FAILED = object()
 
@@ -100,6 +114,62 @@ def _iter_entry_points(group: str) -> Iterator[Any]:
         yield from importlib.metadata.entry_points(group=group)
 
 
+def _iter_group_declarations() -> Iterator[Any]:
+    """Yields the entry points of :data:`GROUPS_GROUP` (the groups that distributions declare)."""
+    if entrypoints is not None:
+        yield from entrypoints.get_group_all(GROUPS_GROUP)
+    else:
+        yield from importlib.metadata.entry_points(group=GROUPS_GROUP)
+
+
+def _read_declarations() -> dict[str, _Entry]:
+    """The declared groups, read from metadata once (until :func:`refresh`) and added to :data:`GROUPS`. They are
+    read whether or not autoload is on: a group's name is metadata; its plugins are filtered as any others."""
+    global _declared
+    if _declared is None:
+        declared: dict[str, _Entry] = {}
+        try:
+            items = list(_iter_group_declarations())
+        except Exception as exc:
+            raise PluginError(f"scanning entry-point group {GROUPS_GROUP} failed: {type(exc).__name__}: {exc}",
+                              group=GROUPS_GROUP) from exc
+        for item in items:
+            entry = _to_entry(GROUPS_GROUP, item)
+            kind = entry.record.name
+            if kind not in CORE_KINDS and kind.isidentifier():
+                declared.setdefault(kind, entry)
+                GROUPS.setdefault(kind, f"domadapt.{kind}")
+        _declared = declared
+    return _declared
+
+
+def groups() -> dict[str, str]:
+    """Every group: the core's (:data:`CORE_KINDS`) and those that installed distributions declare, kind -> entry-point
+    group (``"descriptors"`` -> ``"domadapt.descriptors"``)."""
+    _read_declarations()
+    return dict(GROUPS)
+
+
+def group_info(kind: str) -> tuple[PluginGroup | None, str]:
+    """What the distribution that declares ``kind``'s group says about it, and that distribution's name; ``(None,
+    "domadapt")`` for a core group.
+
+    Raises:
+        PluginError: for an unknown kind, or a declaration that does not load or is not a :class:`PluginGroup`.
+    """
+    group = _group(kind)
+    entry = _read_declarations().get(_kind(group))
+    if entry is None:
+        return None, CORE_DISTRIBUTION
+    outcome = entry.outcome
+    info = outcome[0] if outcome[0] is not _FAILED else None
+    if not isinstance(info, PluginGroup):
+        why = f"{type(outcome[1]).__name__}: {outcome[1]}" if info is None else f"a {type(info).__name__}"
+        raise PluginError(f"the declaration of group {group} ({entry.record.value}, from {entry.record.distribution}) "
+                          f"is not a domadapt.registry.PluginGroup ({why})", group=GROUPS_GROUP, name=_kind(group))
+    return info, entry.record.distribution
+
+
 def autoload_enabled() -> bool:
     """Returns whether third-party entry points are used, i.e. ``DOMADAPT_NO_PLUGIN_AUTOLOAD`` is not set to
     1/true/yes/on. domadapt's own entry points (the built-ins) are used either way."""
@@ -109,24 +179,36 @@ def autoload_enabled() -> bool:
 def refresh(registrations: bool = False) -> None:
     """Forgets scans, loaded plugins and failures; with ``registrations``, also every :func:`register` and
     :func:`temporary` claim (for tests)."""
+    global _declared
     _scanned.clear()
     _broken.clear()
+    _declared = None
+    for kind in [k for k in GROUPS if k not in CORE_KINDS]:
+        del GROUPS[kind]
     if registrations:
         for names in (*_local.values(), *_overrides.values()):
             names.clear()
 
 
 def _group(kind: str) -> str:
-    if kind in GROUPS.values():
-        return kind
-    if kind in GROUPS:
-        return GROUPS[kind]
+    for attempt in range(2):
+        if kind in GROUPS.values():
+            return kind
+        if kind in GROUPS:
+            return GROUPS[kind]
+        if attempt == 0:
+            _read_declarations()  # a group that an installed distribution declares
     raise PluginError(f"unknown plugin kind {kind!r}; expected one of: {', '.join(sorted(GROUPS))}")
+
+
+def _kind(group: str) -> str:
+    """``"losses"`` of ``"domadapt.losses"``."""
+    return group.split(".", 1)[1]
 
 
 def _noun(group: str, name: str) -> str:
     """``loss 'cycle'``: the singular of the group's kind, and the name."""
-    kind = _KINDS[group]
+    kind = _kind(group)
     return f"{kind[:-2] if kind.endswith('sses') else kind[:-1]} {name!r}"
 
 
@@ -196,7 +278,7 @@ def _conflict_message(group: str, name: str, records: list[PluginRecord]) -> str
     hint = "uninstall or rename one of them"
     if any(r.distribution == LOCAL for r in records):
         hint += (f"; to stand in for an installed plugin in a test, use "
-                 f"domadapt.registry.temporary({_KINDS[group]!r}, {name!r}, obj)")
+                 f"domadapt.registry.temporary({_kind(group)!r}, {name!r}, obj)")
     return f"plugin name {name!r} in group {group} is claimed by more than one distribution: {claims}; {hint}"
 
 
@@ -318,7 +400,7 @@ def create(kind: str, name: str, config: Any = None, **options: Any) -> Any:
             # Options as a recipe gives them: a plugin without a Config takes none, as the recipe loader says.
             if config:
                 raise RecipeError(f"{what} takes no options, got {', '.join(sorted(show(k) for k in config))}",
-                                  key_path(_KINDS[group], name))
+                                  key_path(_kind(group), name))
             config = None
         options = options if config is None else {"config": config, **options}
         try:
@@ -333,7 +415,7 @@ def create(kind: str, name: str, config: Any = None, **options: Any) -> Any:
         raise PluginError(f"{what} has a Config that is not a dataclass ({show(config_cls)}); "
                           "see docs/plugins.md for how options are declared", group, name)
 
-    path = key_path(_KINDS[group], name)
+    path = key_path(_kind(group), name)
     build_cls = type(config) if isinstance(config, config_cls) else config_cls
     fields = {f.name for f in dataclasses.fields(build_cls) if f.init}
     if isinstance(config, config_cls):  # as plain data, to be checked again as a recipe's would
@@ -386,7 +468,7 @@ def scan(kind: str) -> ScanReport:
 
 def describe() -> dict[str, list[tuple[str, str]]]:
     """Returns, for every group, the sorted ``(name, distribution)`` pairs (a conflicting name appears per claim)."""
-    return {group: [(r.name, r.distribution) for r in scan(group).records] for group in GROUPS.values()}
+    return {group: [(r.name, r.distribution) for r in scan(group).records] for group in groups().values()}
 
 
 def broken(kind: str | None = None) -> list[PluginRecord]:
@@ -400,7 +482,7 @@ def check_all(kind: str | None = None) -> tuple[list[PluginRecord], list[PluginR
     that failed to import or whose name is claimed twice (``error`` says why)."""
     ok: list[PluginRecord] = []
     bad: list[PluginRecord] = []
-    for group in GROUPS.values() if kind is None else [_group(kind)]:
+    for group in groups().values() if kind is None else [_group(kind)]:
         unique, conflicts = _index(group)
         for name, records in sorted(conflicts.items()):
             bad.extend(replace(r, error=_conflict_message(group, name, records)) for r in records)

@@ -30,7 +30,7 @@ def test_installed_plugin_conforms(kind, name, tmp_path):
 
 
 def test_every_group_is_checked_or_is_part_of_a_task():
-    assert set(registry.GROUPS) == set(CHECKS) | PARTS
+    assert set(registry.groups()) == set(CHECKS) | PARTS
 
 
 def test_every_kind_has_plugins_to_check():

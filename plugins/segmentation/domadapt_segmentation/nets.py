@@ -35,7 +35,7 @@ import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_weights
 
-from domadapt.plugin import fused_conv, fused_conv_op
+from domadapt.plugin import PluginGroup, fused_conv, fused_conv_op
 
 __all__ = ["MFNet", "SegNet", "SegNetVGG16", "ConvBNAct", "MiniInception", "prepare_for_inference",
            "SEGMENTATION_NETS"]
@@ -499,6 +499,9 @@ class SegNetVGG16(_SegmentationNet):
         """
         return _pool_index_forward(self, x, self.encoders, self.decoders)
 
+
+# The entry-point group of the heads, which this distribution declares (an entry point of ``domadapt.groups``).
+HEADS = PluginGroup("Head plugins", "named in a task's options (`segmentation`'s `net`)")
 
 SEGMENTATION_NETS = {"mfnet": MFNet, "segnet": SegNet, "segnet_vgg16": SegNetVGG16}
 
