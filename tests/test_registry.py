@@ -374,3 +374,27 @@ def test_distributions_show_under_their_published_names():
     # entrypoints reports the normalised folder name; the listing shows the name the project was published as.
     assert registry._project_name("opencv_python_headless") == "opencv-python-headless"
     assert registry._project_name("no_such_distribution_here") == "no_such_distribution_here"
+
+
+def test_a_distribution_declares_its_own_group_and_the_core_knows_only_its_own(monkeypatch):
+    widgets = registry.PluginGroup("Widget plugins", "named in a task's options (`gadget`'s `widget`)")
+    monkeypatch.setattr(registry, "_iter_group_declarations", lambda: iter(()))
+    registry.refresh()
+    assert set(registry.groups()) == set(registry.CORE_KINDS)  # descriptors and heads are not the core's
+    with pytest.raises(PluginError, match="unknown plugin kind 'widgets'"):
+        registry.list_names("widgets")
+
+    declaration = FakeEntryPoint("widgets", "gadget-pkg", widgets, value="gadget.widgets:GROUP")
+    monkeypatch.setattr(registry, "_iter_group_declarations", lambda: iter([declaration]))
+    registry.refresh()
+    fake_discovery(monkeypatch, {"domadapt.widgets": [FakeEntryPoint("knob", "gadget-pkg", CycleLoss)]})
+    assert registry.list_names("widgets") == ["knob"] and registry.load("widgets", "knob") is CycleLoss
+    assert registry.groups()["widgets"] == "domadapt.widgets"
+    assert registry.group_info("widgets") == (widgets, "gadget-pkg")
+    assert registry.group_info("losses") == (None, "domadapt")
+
+    broken = FakeEntryPoint("gizmos", "gadget-pkg", object(), value="gadget.gizmos:GROUP")
+    monkeypatch.setattr(registry, "_iter_group_declarations", lambda: iter([broken]))
+    registry.refresh()
+    with pytest.raises(PluginError, match="not a domadapt.registry.PluginGroup"):
+        registry.group_info("gizmos")
