@@ -530,16 +530,6 @@ def _context_sections() -> list[str]:
     return blocks
 
 
-def _hook_bases() -> list[tuple[str, type]]:
-    from .data.augmentations import Transform
-    from .data.base import DataSource
-    from .methods.base import Method
-    from .tasks import Task
-
-    return [("methods", Method), ("losses", ConstraintLoss), ("datasets", DataSource), ("tasks", Task),
-            ("transforms", Transform)]
-
-
 def _hook_sections() -> list[str]:
     """One table per base class of a recipe group: the class attributes and methods it declares (with their
     defaults), which are the hooks the engine reads and calls."""
@@ -548,7 +538,9 @@ def _hook_sections() -> list[str]:
               "declares it: a plugin subclasses the base class (a recipe naming a class that does not is refused) "
               "and overrides what it needs; everything else keeps the default shown. Attributes first, then "
               "methods, in the order the class declares them."]
-    for kind, base in _hook_bases():
+    from .recipe.resolve import base_classes
+
+    for kind, base in base_classes().items():
         rows = []
         hints = base.__dict__.get("__annotations__", {})
         docs = docstring_entries(base.__doc__ or "", "Class attributes")

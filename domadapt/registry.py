@@ -191,13 +191,12 @@ def refresh(registrations: bool = False) -> None:
 
 
 def _group(kind: str) -> str:
-    for attempt in range(2):
-        if kind in GROUPS.values():
-            return kind
-        if kind in GROUPS:
-            return GROUPS[kind]
-        if attempt == 0:
-            _read_declarations()  # a group that an installed distribution declares
+    if kind not in GROUPS and kind not in GROUPS.values():
+        _read_declarations()  # a group that an installed distribution declares
+    if kind in GROUPS.values():
+        return kind
+    if kind in GROUPS:
+        return GROUPS[kind]
     raise PluginError(f"unknown plugin kind {kind!r}; expected one of: {', '.join(sorted(GROUPS))}")
 
 

@@ -40,7 +40,7 @@ def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type
         cls = registry.load(kind, lookup)
     except PluginError as exc:
         raise RecipeError(str(exc), where, source) from None
-    base = _base_classes().get(kind)
+    base = base_classes().get(kind)
     if base is not None and not (isinstance(cls, type) and issubclass(cls, base)):
         target = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', type(cls).__name__)}"
         raise RecipeError(f"{what} {lookup!r} resolves to {target}, which is not a subclass of "
@@ -57,7 +57,7 @@ def _resolve(kind: str, spec: Any, path: str, source: str | None, spec_cls: type
     return spec_cls(name=name, cls=cls, config=config, **extra)
 
 
-def _base_classes() -> dict[str, type]:
+def base_classes() -> dict[str, type]:
     """The base class that each recipe-level group's plugins subclass (its hooks are declared there)."""
     from ..data.augmentations import Transform
     from ..data.base import DataSource
