@@ -89,6 +89,7 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
     Returns:
         A :class:`FitResult`; ``run_dir/metrics.json`` holds the task's table and details and the timings.
     """
+    from .train.callbacks import standard_callbacks
     from .train.trainer import Trainer
 
     if not isinstance(recipe, Recipe):
@@ -108,13 +109,15 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         prepare_run_dir(run_dir, recipe, resume=resume, force=force)
     t0 = time.perf_counter()
     try:
-        live = None
+        # The engine's own callbacks (stopping on a signal, the recipe's loggers), and the live report.
+        callbacks, live = standard_callbacks(recipe, run_dir), None
         if recipe.train.report and rank == 0:
             from .report.live import LiveReport
 
             live = LiveReport(run_dir, log=log or print)
+            callbacks.append(live)
         trainer = Trainer(recipe, run_dir, resume=resume, show_progress=show_progress, console=console, log=log,
-                          callbacks=[live] if live is not None else [])
+                          callbacks=callbacks)
         method = trainer.fit()
     except BaseException:
         # A run that failed while setting up (missing data, bad device) leaves no half-made run directory

@@ -11,8 +11,9 @@ Scalar tags are grouped by kind, so TensorBoard shows each group in its own sect
 - ``D/<term>``: the discriminators' terms (``D/D_A``, ``D/D_place``);
 - ``train/<name>``: the optimisation's state (``train/lr``, ``train/epoch``, ``train/pairs_per_s``).
 
-Only the process that writes files (rank 0) makes a :class:`RunLoggers` with ``enabled=True``; on the others every
-call does nothing.
+:class:`RunLoggers` is a trainer callback (one of the standard ones): it opens its writer when the fit starts
+(knowing then the step a resumed run starts from), logs every ``metrics.jsonl`` record and sample grid, and closes
+when the loop is left. Used directly, it opens on construction; made with ``enabled=False`` every call does nothing.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..errors import RecipeError
+from ..recipe import dump_recipe
+from .callbacks import Callback
 
 __all__ = ["RunLoggers", "scalar_tag", "TENSORBOARD_DIR"]
 
@@ -40,7 +43,7 @@ def scalar_tag(key: str) -> str:
     return f"loss/{key}"
 
 
-class RunLoggers:
+class RunLoggers(Callback):
     """The run's extra loggers: a TensorBoard ``SummaryWriter`` when ``names`` has ``tensorboard``.
 
     Args:
@@ -48,24 +51,26 @@ class RunLoggers:
         names: ``train.loggers``; ``jsonl`` is the trainer's own ``metrics.jsonl`` and needs nothing here.
         start_step: the step training starts from (a resumed run's checkpoint step). Events of a resumed run are
             appended to the same folder, and those the earlier run logged after ``start_step`` (steps done again
-            from the checkpoint) are dropped, so each step shows once.
+            from the checkpoint) are dropped, so each step shows once. ``None``: not known yet; the writer opens
+            when the fit starts (:meth:`on_fit_start`), from the step it starts at.
         enabled: False on processes that write no files: every call is then a no-op.
 
     Raises:
         RecipeError: naming ``train.loggers`` when ``tensorboard`` is asked for and cannot be imported.
     """
 
-    def __init__(self, run_dir: str | Path, names: Iterable[str] = ("jsonl",), start_step: int = 0,
+    def __init__(self, run_dir: str | Path, names: Iterable[str] = ("jsonl",), start_step: int | None = 0,
                  enabled: bool = True):
         self.run_dir = Path(run_dir)
         self.names = tuple(names)
-        self.start_step = start_step
+        self.start_step = start_step or 0
         self.writer: Any = None
-        if enabled and "tensorboard" in self.names:
+        self._wanted = enabled and "tensorboard" in self.names
+        if self._wanted and start_step is not None:
             self.writer = self._summary_writer()
 
     @classmethod
-    def for_recipe(cls, run_dir: str | Path, recipe: Any, start_step: int = 0, enabled: bool = True
+    def for_recipe(cls, run_dir: str | Path, recipe: Any, start_step: int | None = 0, enabled: bool = True
                    ) -> "RunLoggers":
         """The loggers ``recipe.train.loggers`` names."""
         return cls(run_dir, recipe.train.loggers, start_step=start_step, enabled=enabled)
@@ -133,6 +138,22 @@ class RunLoggers:
         if self.writer is not None:
             self.writer.close()
             self.writer = None
+
+    # ------------------------------------------------------------------------------- as a trainer callback
+    def on_fit_start(self, trainer: Any, step: int) -> None:
+        if self._wanted and self.writer is None:
+            self.start_step = step
+            self.writer = self._summary_writer()
+        self.recipe_text(dump_recipe(trainer.recipe))
+
+    def on_record(self, trainer: Any, step: int, record: dict[str, Any]) -> None:
+        self.scalars(step, record)
+
+    def on_sample(self, trainer: Any, step: int, grid: Path) -> None:
+        self.image(step, grid)
+
+    def on_close(self, trainer: Any) -> None:
+        self.close()
 
     def __enter__(self) -> "RunLoggers":
         return self

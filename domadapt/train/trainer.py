@@ -25,7 +25,6 @@ import math
 import os
 import random
 import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -36,169 +35,26 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import DataLoader, Subset
 
-from ..data.transforms import size_hw
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, DataError, Interrupted, TrainingError
-from ..recipe import Recipe, dump_recipe
 from ..optim import FUSED_ADAM_DEVICES, make_adam
+from ..recipe import Recipe
 from ..rundir import RunDir
-from .callbacks import Callback
-from .checkpoint import load_checkpoint, previous_path, rng_state, save_checkpoint, set_rng_state
-from .loggers import RunLoggers
+from .callbacks import Callback, standard_callbacks
+from .checkpoint import load_checkpoint
 from .precision import Precision, describe_device, resolve_device, resolve_precision, skip_unusable_triton
 from .progress import TrainProgress
+from .state import Checkpoints, TrainState
+from .steps import (DiscriminatorStep, GeneratorStep, build_losses, build_method, place_method, set_requires_grad,
+                    trainable_loss_parameters)
+from .validation import HeldOutValidation
 from .visuals import save_grid
 
-__all__ = ["Trainer", "build_method", "GeneratorStep", "DiscriminatorStep"]
+__all__ = ["Trainer", "build_method", "build_losses", "place_method", "trainable_loss_parameters", "GeneratorStep",
+           "DiscriminatorStep", "load_method", "make_adam"]
 
 
-def build_method(recipe: Recipe) -> nn.Module:
-    """The recipe's method with freshly initialised nets (seeded by the recipe's seed), told the recipe's domain
-    names."""
-    torch.manual_seed(recipe.seed)
-    extra = {}
-    if recipe.method.cls.takes_image_size:
-        extra["image_size"] = size_hw(recipe.data.image_size)  # nets whose shapes depend on it (FDN's linear toy)
-    method = recipe.method.build(channels=recipe.data.channels, **extra)
-    method.set_domains(recipe.domain_names)
-    return method
-
-
-def build_losses(recipe: Recipe, device: torch.device | str) -> list[tuple[str, float, nn.Module]]:
-    """``(name, weight, loss)`` for every loss of the recipe, on ``device`` (a loss may hold buffers or a frozen
-    network: a perceptual loss's backbone)."""
-    return [(spec.name, spec.weight, spec.build().to(device)) for spec in recipe.losses]
-
-
-def trainable_loss_parameters(loss: nn.Module) -> dict[str, nn.Parameter]:
-    """A loss's parameters that are trained (with the generator side); frozen nets are not."""
-    return {n: p for n, p in loss.named_parameters() if p.requires_grad}
-
-
-def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str) -> nn.Module:
-    """``method`` on ``device``, in the memory format the recipe trains in (``train.channels_last``)."""
-    method = method.to(device)
-    if recipe.train.channels_last:
-        method = method.to(memory_format=torch.channels_last)
-    return method
-
-
-def _check_term(value: Any, loss: str, term: str) -> None:
-    """A loss term is a scalar tensor (what the objective sums and the log records); anything else is the loss's
-    error, said as such rather than failing later in the sum or the log."""
-    if not isinstance(value, torch.Tensor) or value.dim() != 0:
-        what = f"a tensor of shape {tuple(value.shape)}" if isinstance(value, torch.Tensor) else type(value).__name__
-        raise TrainingError(f"loss {loss!r} gave term {term!r} as {what}, not a scalar tensor; reduce it (for "
-                            f"example .mean() over the batch) in the loss")
-
-
-class _DeclaredReads:
-    """A step's context as one loss sees it on the run's first step: reading a tensor that the loss does not
-    declare (``needs_for``) is its error, said at once (a lazy context would otherwise compute it silently)."""
-
-    _ALWAYS = frozenset({"method", "domains", "discriminators"})
-
-    def __init__(self, ctx: Any, loss: str, needs: tuple[str, ...]):
-        self._ctx, self._loss, self._allowed = ctx, loss, set(needs) | self._ALWAYS
-
-    def __getattr__(self, item: str) -> Any:
-        if item.startswith("__") or item in self._allowed:
-            return getattr(self._ctx, item)
-        declared = ", ".join(sorted(self._allowed - self._ALWAYS)) or "nothing"
-        raise TrainingError(f"loss {self._loss!r} read context tensor {item!r}, which it does not declare (its "
-                            f"needs: {declared}); add it to the loss's needs (or needs_for)")
-
-
-def _view(ctx: Any, name: str, loss: Any, check: bool) -> Any:
-    return _DeclaredReads(ctx, name, tuple(loss.needs_for(loss.config))) if check else ctx
-
-
-class GeneratorStep(nn.Module):
-    """Forward of the generator update: the context, every loss term, their weighted sum.
-
-    Holds the method's generator nets as its submodules (so DDP reduces exactly their gradients); the
-    discriminators are reached through the context and are frozen during this step.
-    """
-
-    def __init__(self, method: nn.Module, losses: list[tuple[str, float, nn.Module]]):
-        super().__init__()
-        self.nets = nn.ModuleDict(method.generator_nets())
-        # Losses with trainable parameters are submodules too, so DDP reduces their gradients.
-        self.loss_nets = nn.ModuleDict({n: l for n, _, l in losses if trainable_loss_parameters(l)})
-        self._method = [method]  # a list, so the method is not registered as a submodule
-        self.losses = losses
-        self.check_reads = True  # the first step checks that each loss reads only what it declares
-
-    def forward(self, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str] = ("A", "B")):
-        ctx = self._method[0].context(x_a, x_b, domains)
-        total = x_a.new_zeros((), dtype=torch.float32)
-        terms: dict[str, torch.Tensor] = {}
-        for name, weight, loss in self.losses:
-            for direction, value in loss(_view(ctx, name, loss, self.check_reads)).items():
-                _check_term(value, name, direction)
-                terms[f"{name}_{direction}"] = value.detach()
-                if weight:
-                    total = total + weight * value.float()
-        self.check_reads = False
-        return total, terms, ctx
-
-
-class DiscriminatorStep(nn.Module):
-    """Forward of the discriminator update: the adversarial losses' discriminator terms."""
-
-    def __init__(self, method: nn.Module, losses: list[tuple[str, float, nn.Module]]):
-        super().__init__()
-        self.nets = nn.ModuleDict(method.discriminator_nets())
-        self.losses = [(n, w, l) for n, w, l in losses if l.uses_discriminators]
-        self.check_reads = True
-
-    def forward(self, ctx):
-        total = ctx.x_a.new_zeros((), dtype=torch.float32)
-        terms: dict[str, torch.Tensor] = {}
-        for name, weight, loss in self.losses:
-            for key, value in loss.discriminator_loss(_view(ctx, name, loss, self.check_reads)).items():
-                _check_term(value, name, key)
-                terms[key] = value.detach()
-                total = total + value.float()
-        self.check_reads = False
-        return total, terms
-
-
-def _set_requires_grad(nets: nn.Module, flag: bool) -> None:
-    for p in nets.parameters():
-        p.requires_grad_(flag)
-
-
-class _StopRequest:
-    """The first SIGINT / SIGTERM asks the loop to stop after the current step (with a checkpoint); a second one
-    interrupts at once."""
-
-    SIGNALS = ("SIGINT", "SIGTERM")
-
-    def __init__(self):
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def _handle(self, signum, frame):
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for name in self.SIGNALS:
-                num = getattr(signal, name, None)
-                if num is not None:
-                    self._old[num] = signal.signal(num, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        for num, old in self._old.items():
-            signal.signal(num, old)
-        self._old = {}
-
-
-class Trainer:
+class Trainer(Checkpoints, HeldOutValidation):
     """Fits ``recipe``'s method, writing checkpoints, metrics and image grids under ``run_dir``.
 
     Args:
@@ -210,16 +66,18 @@ class Trainer:
             regular ones); for time-boxed runs and for testing resumption.
         log: called with one-line notes (a changed schedule on resume, a fallback to the previous checkpoint);
             default: printed.
-        callbacks: :class:`~domadapt.train.callbacks.Callback` objects called at fixed points of the fit (the API
-            attaches the live report here), on the writing process only.
+        callbacks: :class:`~domadapt.train.callbacks.Callback` objects called at fixed points of the fit, on the
+            writing process only unless a callback says ``every_process``; default: the standard ones
+            (:func:`~domadapt.train.callbacks.standard_callbacks`: stopping on SIGINT / SIGTERM, the recipe's
+            loggers). The API passes those and the live report.
     """
 
     def __init__(self, recipe: Recipe, run_dir: str | Path, resume: bool = False, show_progress: bool = True,
                  console: Any = None, stop_at_step: int | None = None, log: Any = None,
-                 callbacks: list[Callback] | tuple[Callback, ...] = ()):
+                 callbacks: list[Callback] | tuple[Callback, ...] | None = None):
         self.stop_at_step = stop_at_step
         self.log = log or print
-        self.callbacks = list(callbacks)
+        self.callbacks = list(standard_callbacks(recipe, run_dir) if callbacks is None else callbacks)
         self.recipe = recipe
         self.run = RunDir(run_dir)
         self.run_dir = self.run.path
@@ -283,71 +141,6 @@ class Trainer:
         self.steps_per_epoch = max(1, len(pairs) // per_step)
         return pairs
 
-    def _hold_out(self, domains: list) -> tuple[list, list]:
-        """Each domain's train split cut in two: its first images train, its last ``train.val_fraction`` validate."""
-        cfg, names = self.recipe.train, self.recipe.domain_names
-        train, held = [], []
-        for name, d in zip(names, domains):
-            n = len(d)
-            k = max(1, round(cfg.val_fraction * n))
-            if n - k < 1:
-                raise DataError(f"domain {name!r} has {n} train image(s): holding out {k} for validation "
-                                f"(train.val_fraction {cfg.val_fraction}) leaves none to train on")
-            train.append(Subset(d, range(n - k)))
-            held.append(Subset(d, range(n - k, n)))
-        return train, held
-
-    @torch.no_grad()
-    def _validate(self, method: nn.Module, losses) -> dict[str, float]:
-        """The held-out criterion and its terms (each averaged over the held-out pairs), the method left as it
-        was; the random state of the run is not touched (a validation draws nothing from it)."""
-        names = self.recipe.domain_names
-        scored = [(n, w, l) for n, w, l in losses if not l.uses_discriminators and not l.extra_state_dict()]
-        saved = rng_state()
-        was_training = method.training
-        method.eval()
-        sums: dict[str, float] = {}
-        total, count = 0.0, 0
-        try:
-            loader = DataLoader(self.held_out, batch_size=self.recipe.train.batch_size, shuffle=False)
-            for x_a, x_b, pair in loader:
-                x_a, x_b = self._to_device(x_a), self._to_device(x_b)
-                domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
-                ctx = method.context(x_a, x_b, domains)
-                n = x_a.shape[0]
-                with self.precision.autocast():
-                    for name, weight, loss in scored:
-                        for direction, value in loss(ctx).items():
-                            v = float(value.float())
-                            sums[f"val_{name}_{direction}"] = sums.get(f"val_{name}_{direction}", 0.0) + v * n
-                            total += weight * v * n
-                count += n
-                del ctx
-        finally:
-            method.train(was_training)
-            set_rng_state(saved)
-        return {"val_criterion": total / max(count, 1), **{k: v / max(count, 1) for k, v in sums.items()}}
-
-    def _after_validation(self, epoch: int, step: int, record: dict[str, float]) -> bool:
-        """Keep the curve and the best epoch; True when ``train.patience`` says stop."""
-        v = self.validation
-        value = record["val_criterion"]
-        v["curve"].append([epoch, step, value])
-        if v["best"] is None or value < v["best"]:
-            v["best"], v["best_epoch"] = value, epoch
-        stale = sum(1 for e, _, _ in v["curve"] if e > v["best_epoch"])
-        patience = self.recipe.train.patience
-        stop = bool(patience) and stale >= patience
-        if self.rank == 0:
-            self.log(f"validation after epoch {epoch}: held-out criterion {value:.4f} (best {v['best']:.4f} at "
-                     f"epoch {v['best_epoch']})")
-            if stop:
-                self.log(f"stopped after epoch {epoch} of {self.recipe.train.epochs}: the held-out criterion has "
-                         f"not improved for {patience} validation(s) (train.patience)")
-        if stop:
-            v["stopped"] = epoch
-        return stop
-
     def _loader(self, pairs: UnalignedPairs, epoch: int, start_step: int) -> DataLoader:
         pairs.set_epoch(epoch)
         cfg = self.recipe.train
@@ -395,19 +188,11 @@ class Trainer:
         if not method.trainable or cfg.epochs == 0:
             return method.eval()
         pairs = self._data()
-        g_params = [p for p in gen_step.parameters() if p.requires_grad]
-        d_params = [p for p in disc_step.parameters() if p.requires_grad]
-        opt_g = make_adam(g_params, device=self.device, **cfg.adam("generator"))
-        opt_d = make_adam(d_params, device=self.device, **cfg.adam("discriminator")) \
-            if d_params and disc_step.losses else None
-        sched_g = torch.optim.lr_scheduler.LambdaLR(opt_g, self._lr_factor)
-        sched_d = torch.optim.lr_scheduler.LambdaLR(opt_d, self._lr_factor) if opt_d else None
-        scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
-        scaler_d = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
+        self._state = self._new_state(method, losses, gen_step, disc_step)
         step = 0
         self.validation = {"curve": [], "best": None, "best_epoch": None, "stopped": None}
         if self.resume:
-            step = self._restore(method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
+            step = self._restore(*self._state)
         if self.validation["stopped"] is not None:
             if self.rank == 0:
                 self.log(f"the run stopped after epoch {self.validation['stopped']} on its held-out criterion "
@@ -420,112 +205,13 @@ class Trainer:
             # domain + triplet_divs never runs a generator): DDP then has to look for the unused parameters.
             ddp = dict(device_ids=ids, broadcast_buffers=False, find_unused_parameters=True)
             run_g = nn.parallel.DistributedDataParallel(gen_step, **ddp)
-            if opt_d:
+            if self._state.opt_d:
                 run_d = nn.parallel.DistributedDataParallel(disc_step, **ddp)
-        total_steps = cfg.epochs * self.steps_per_epoch
-        writer = self.rank == 0
-        if writer:
+        if self.rank == 0:
             self.run.write_recipe(r)
-        self._state = (method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
-        progress = TrainProgress(total_steps, step, enabled=self.show_progress and writer, console=self.console)
-        self._stop = _StopRequest()
-        loggers = RunLoggers.for_recipe(self.run_dir, r, start_step=step, enabled=writer)
-        loggers.recipe_text(dump_recipe(r))
-        callbacks = self.callbacks if writer else []
-        log_sums: dict[str, float] = {}
-        log_counts: dict[str, int] = {}  # terms are averaged over the steps that computed them
-        log_count, t_log = 0, time.perf_counter()
-        names = r.domain_names
-        checked_range = False
-        method.train()
-        with progress, self._stop, loggers:
-            for callback in callbacks:
-                callback.on_fit_start(self, step)
-            while step < total_steps:
-                epoch, in_epoch = divmod(step, self.steps_per_epoch)
-                for x_a, x_b, pair in self._loader(pairs, epoch, in_epoch):
-                    if not checked_range:
-                        self._check_range(x_a, x_b, pair)
-                        checked_range = True
-                    x_a, x_b = self._to_device(x_a), self._to_device(x_b)
-                    domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
-                    if step % cfg.critic_steps == 0:
-                        # Generator update, discriminators frozen.
-                        if opt_d:
-                            _set_requires_grad(disc_step, False)
-                        with self.precision.autocast():
-                            total, terms, ctx = run_g(x_a, x_b, domains)
-                        value = self._update(total, terms, scaler_g, opt_g, step)
-                    else:
-                        # A discriminator-only step: the tensors its losses read, computed without a graph.
-                        total, value, terms = None, None, {}
-                        ctx = method.context(x_a, x_b, domains)
-                        with torch.no_grad(), self.precision.autocast():
-                            for _, _, loss in disc_step.losses:
-                                for tensor in loss.needs_for(loss.config):
-                                    getattr(ctx, tensor)
-                    if opt_d:
-                        _set_requires_grad(disc_step, True)
-                        with self.precision.autocast():
-                            d_total, d_terms = run_d(ctx)
-                        self._update(d_total, d_terms, scaler_d, opt_d, step)
-                        terms = {**terms, **d_terms}
-                    step += 1
-                    if value is not None:
-                        terms = {**terms, "G_total": value}
-                    for k, v in terms.items():
-                        log_sums[k] = log_sums.get(k, 0.0) + float(v)
-                        log_counts[k] = log_counts.get(k, 0) + 1
-                    log_count += 1
-                    if writer and cfg.sample_every and step % cfg.sample_every == 0:
-                        grid = self._save_visuals(method, ctx, step)
-                        loggers.image(step, grid)
-                        for callback in callbacks:
-                            callback.on_sample(self, step, grid)
-                    # Release this step's tensors now rather than when the next forward pass replaces them.
-                    del ctx, total
-                    if step % cfg.log_every == 0 or step == total_steps:
-                        elapsed = time.perf_counter() - t_log
-                        record = {"step": step, "epoch": epoch + 1, "lr": opt_g.param_groups[0]["lr"],
-                                  **{k: v / log_counts[k] for k, v in log_sums.items()},
-                                  "pairs_per_s": log_count * cfg.batch_size * self.world / max(elapsed, 1e-9)}
-                        if writer:
-                            self.run.append_record(record)
-                        progress.update(step, record)
-                        loggers.scalars(step, record)
-                        log_sums, log_counts, log_count, t_log = {}, {}, 0, time.perf_counter()
-                    else:
-                        progress.update(step)
-                    end_of_epoch = step % self.steps_per_epoch == 0
-                    stop_early = False
-                    if end_of_epoch:
-                        sched_g.step()
-                        if sched_d:
-                            sched_d.step()
-                        if self.held_out is not None and (epoch + 1) % cfg.validate_every == 0:
-                            record = self._validate(method, losses)
-                            stop_early = self._after_validation(epoch + 1, step, record)
-                            record = {"step": step, "epoch": epoch + 1, **record}
-                            if writer:
-                                self.run.append_record(record)
-                            loggers.scalars(step, record)
-                    saved = step % cfg.checkpoint_every == 0 or end_of_epoch
-                    if saved:
-                        self.save(step, finished=step == total_steps or stop_early)
-                    signum = self._stop_signal()
-                    if signum is not None:
-                        if not saved:
-                            self.save(step, finished=step == total_steps)
-                        name = signal.Signals(signum).name
-                        raise Interrupted(f"stopped by {name} after step {step} of {total_steps}; checkpoint "
-                                          f"{self.checkpoint_path} written (continue with --resume)", signum)
-                    if end_of_epoch or step == self.stop_at_step:
-                        break
-                if step == self.stop_at_step or self.validation["stopped"] is not None:
-                    break
-            for callback in callbacks:
-                callback.on_fit_end(self, step)
-        if writer and self.held_out is not None and self.validation["stopped"] is None and step == total_steps:
+        step = self._loop(pairs, step, run_g, run_d, disc_step)
+        if self.rank == 0 and self.held_out is not None and self.validation["stopped"] is None \
+                and step == cfg.epochs * self.steps_per_epoch:
             v = self.validation
             if v["best_epoch"] is not None and v["best_epoch"] == v["curve"][-1][0]:
                 self.log(f"the budget of {cfg.epochs} epochs ended with the held-out criterion still improving "
@@ -539,9 +225,142 @@ class Trainer:
                 self._owns_process_group = False
         return method.eval()
 
-    def _stop_signal(self) -> int | None:
-        """The signal that asked to stop, agreed by every process (so all of them write the same checkpoint)."""
-        signum = self._stop.signum
+    def _new_state(self, method: nn.Module, losses: list, gen_step: GeneratorStep, disc_step: DiscriminatorStep
+                   ) -> TrainState:
+        """Fresh optimisers (Adam per group of nets), the learning-rate schedules and gradient scalers."""
+        cfg = self.recipe.train
+        g_params = [p for p in gen_step.parameters() if p.requires_grad]
+        d_params = [p for p in disc_step.parameters() if p.requires_grad]
+        opt_g = make_adam(g_params, device=self.device, **cfg.adam("generator"))
+        opt_d = make_adam(d_params, device=self.device, **cfg.adam("discriminator")) \
+            if d_params and disc_step.losses else None
+        sched_g = torch.optim.lr_scheduler.LambdaLR(opt_g, self._lr_factor)
+        sched_d = torch.optim.lr_scheduler.LambdaLR(opt_d, self._lr_factor) if opt_d else None
+        scaler_g = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
+        scaler_d = torch.amp.GradScaler(self.device.type, enabled=self.precision.uses_scaler)
+        return TrainState(method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d)
+
+    def _loop(self, pairs: UnalignedPairs, step: int, run_g: nn.Module, run_d: nn.Module,
+              disc_step: DiscriminatorStep) -> int:
+        """The steps from ``step`` to the end of the budget (or early stopping, or ``stop_at_step``); returns the
+        step it ended at."""
+        cfg, names = self.recipe.train, self.recipe.domain_names
+        method, opt_g = self._state.method, self._state.opt_g
+        total_steps = cfg.epochs * self.steps_per_epoch
+        writer = self.rank == 0
+        progress = TrainProgress(total_steps, step, enabled=self.show_progress and writer, console=self.console)
+        callbacks = [c for c in self.callbacks if writer or c.every_process]
+        averages = _TermAverages()
+        checked_range = False
+        method.train()
+        with progress:
+            try:
+                for callback in callbacks:
+                    callback.on_fit_start(self, step)
+                while step < total_steps:
+                    epoch, in_epoch = divmod(step, self.steps_per_epoch)
+                    for x_a, x_b, pair in self._loader(pairs, epoch, in_epoch):
+                        if not checked_range:
+                            self._check_range(x_a, x_b, pair)
+                            checked_range = True
+                        x_a, x_b = self._to_device(x_a), self._to_device(x_b)
+                        domains = (names[int(pair[0, 0])], names[int(pair[0, 1])])
+                        value, terms, ctx = self._updates(step, x_a, x_b, domains, run_g, run_d, disc_step)
+                        step += 1
+                        averages.add(terms if value is None else {**terms, "G_total": value})
+                        if writer and cfg.sample_every and step % cfg.sample_every == 0:
+                            grid = self._save_visuals(method, ctx, step)
+                            for callback in callbacks:
+                                callback.on_sample(self, step, grid)
+                        # Release this step's tensors now rather than when the next forward pass replaces them.
+                        del ctx
+                        if step % cfg.log_every == 0 or step == total_steps:
+                            record = {"step": step, "epoch": epoch + 1, "lr": opt_g.param_groups[0]["lr"],
+                                      **averages.take(cfg.batch_size * self.world)}
+                            self._record(step, record, callbacks)
+                            progress.update(step, record)
+                        else:
+                            progress.update(step)
+                        if self._after_step(step, epoch, callbacks) or step == self.stop_at_step:
+                            break
+                    if step == self.stop_at_step or self.validation["stopped"] is not None:
+                        break
+                for callback in callbacks:
+                    callback.on_fit_end(self, step)
+            finally:
+                for callback in callbacks:
+                    callback.on_close(self)
+        return step
+
+    def _updates(self, step: int, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str],
+                 run_g: nn.Module, run_d: nn.Module, disc_step: DiscriminatorStep):
+        """One step's updates: the generator side's (every ``train.critic_steps`` steps, discriminators frozen),
+        then the discriminators'. Returns the generator objective's value (``None`` on a discriminator-only
+        step), every term, and the step's context."""
+        method, opt_g, opt_d = self._state.method, self._state.opt_g, self._state.opt_d
+        if step % self.recipe.train.critic_steps == 0:
+            # Generator update, discriminators frozen.
+            if opt_d:
+                set_requires_grad(disc_step, False)
+            with self.precision.autocast():
+                total, terms, ctx = run_g(x_a, x_b, domains)
+            value = self._update(total, terms, self._state.scaler_g, opt_g, step)
+            del total
+        else:
+            # A discriminator-only step: the tensors its losses read, computed without a graph.
+            value, terms = None, {}
+            ctx = method.context(x_a, x_b, domains)
+            with torch.no_grad(), self.precision.autocast():
+                for _, _, loss in disc_step.losses:
+                    for tensor in loss.needs_for(loss.config):
+                        getattr(ctx, tensor)
+        if opt_d:
+            set_requires_grad(disc_step, True)
+            with self.precision.autocast():
+                d_total, d_terms = run_d(ctx)
+            self._update(d_total, d_terms, self._state.scaler_d, opt_d, step)
+            terms = {**terms, **d_terms}
+        return value, terms, ctx
+
+    def _record(self, step: int, record: dict[str, Any], callbacks: list[Callback]) -> None:
+        """A line of ``metrics.jsonl`` (written by the writing process), then the callbacks told of it."""
+        if self.rank == 0:
+            self.run.append_record(record)
+        for callback in callbacks:
+            callback.on_record(self, step, record)
+
+    def _after_step(self, step: int, epoch: int, callbacks: list[Callback]) -> bool:
+        """The end of a step: at an epoch's end the schedules' step and the held-out validation; the checkpoint
+        when one is due; a stop that a callback asked for (:class:`Interrupted` once the checkpoint is written).
+        True when the epoch is over (its end, or early stopping)."""
+        cfg = self.recipe.train
+        total_steps = cfg.epochs * self.steps_per_epoch
+        end_of_epoch = step % self.steps_per_epoch == 0
+        stop_early = False
+        if end_of_epoch:
+            self._state.sched_g.step()
+            if self._state.sched_d:
+                self._state.sched_d.step()
+            if self.held_out is not None and (epoch + 1) % cfg.validate_every == 0:
+                record = self._validate(self._state.method, self._state.losses)
+                stop_early = self._after_validation(epoch + 1, step, record)
+                self._record(step, {"step": step, "epoch": epoch + 1, **record}, callbacks)
+        saved = step % cfg.checkpoint_every == 0 or end_of_epoch
+        if saved:
+            self.save(step, finished=step == total_steps or stop_early)
+        signum = self._stop_signal(callbacks)
+        if signum is not None:
+            if not saved:
+                self.save(step, finished=step == total_steps)
+            name = signal.Signals(signum).name
+            raise Interrupted(f"stopped by {name} after step {step} of {total_steps}; checkpoint "
+                              f"{self.checkpoint_path} written (continue with --resume)", signum)
+        return end_of_epoch
+
+    def _stop_signal(self, callbacks: list[Callback]) -> int | None:
+        """The signal that a callback asked to stop with, agreed by every process (so all of them write the same
+        checkpoint)."""
+        signum = next((s for c in callbacks if (s := c.stop_requested(self)) is not None), None)
         if self.world > 1:
             flag = torch.tensor([signum or 0], dtype=torch.int64,
                                 device=self.device if self.device.type == "cuda" else "cpu")
@@ -588,152 +407,37 @@ class Trainer:
                             f"(non-finite terms: {', '.join(bad) or 'the total'}); {kept}. "
                             f"Try a lower train.lr or train.precision=fp32.")
 
-    # ------------------------------------------------------------------------------------- checkpoints
-    def _own_state(self, method: nn.Module, losses) -> dict[str, Any]:
-        """What differs between the processes of a data-parallel run: RNG states, the losses' state (image pools
-        and their generators) and the nets' buffers."""
-        return {"rng": rng_state(), "losses": {name: loss.extra_state_dict() for name, _, loss in losses},
-                "buffers": {k: v.detach().cpu() for k, v in method.named_buffers()}}
-
-    def save(self, step: int, finished: bool = False) -> None:
-        """Write the checkpoint of ``step`` (every process calls it: each one's own state goes in)."""
-        method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d = self._state
-        own = self._own_state(method, losses)
-        ranks = None
-        if self.world > 1:
-            ranks = [None] * self.world if self.rank == 0 else None
-            dist.gather_object(own, ranks, dst=0)
-        if self.rank != 0:
-            return
-        state = {
-            "step": step,
-            "steps_per_epoch": self.steps_per_epoch,
-            "finished": finished,
-            "method_name": self.recipe.method.name,
-            "method": {k: v.detach().cpu() for k, v in method.state_dict().items()},
-            "opt_g": opt_g.state_dict(),
-            "opt_d": opt_d.state_dict() if opt_d else {},
-            "sched_g": sched_g.state_dict(),
-            "sched_d": sched_d.state_dict() if sched_d else {},
-            "scaler_g": scaler_g.state_dict(),
-            "scaler_d": scaler_d.state_dict(),
-            "losses": own["losses"],
-            "loss_params": {name: {k: v.detach().cpu() for k, v in params.items()}
-                            for name, _, loss in losses if (params := trainable_loss_parameters(loss))},
-            "rng": own["rng"],
-            "schedule": {"epochs": self.recipe.train.epochs, "decay_epochs": self.recipe.train.decay_epochs},
-            "validation": self.validation,
-        }
-        if ranks is not None:
-            state["ranks"] = ranks
-        save_checkpoint(self.checkpoint_path, state)
-
-    def _read_checkpoint(self) -> dict[str, Any]:
-        """``last.pt``, or ``previous.pt`` when ``last.pt`` cannot be read (said in one line); the unreadable file
-        is moved aside as ``last.pt.bad`` so the next checkpoint does not replace the good previous one."""
-        try:
-            return load_checkpoint(self.checkpoint_path, map_location="cpu")
-        except CheckpointError as exc:
-            prev = previous_path(self.checkpoint_path)
-            if not prev.is_file():
-                raise
-            state = load_checkpoint(prev, map_location="cpu")
-            if self.world > 1:
-                dist.barrier()  # every process has read it before the bad file moves
-            if self.rank == 0:
-                if self.checkpoint_path.exists():
-                    os.replace(self.checkpoint_path, self.checkpoint_path.with_name(self.checkpoint_path.name + ".bad"))
-                self.log(f"{exc}; resuming from the previous checkpoint {prev} (step {state.get('step')}); the "
-                         f"unreadable file is kept as {self.checkpoint_path.name}.bad")
-            return state
-
-    def _restore(self, method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d) -> int:
-        state = self._read_checkpoint()
-        if state.get("method_name") != self.recipe.method.name:
-            raise CheckpointError(f"{self.checkpoint_path} was written by method {state.get('method_name')!r}, "
-                                  f"not {self.recipe.method.name!r}")
-        if state.get("steps_per_epoch") != self.steps_per_epoch:
-            raise CheckpointError(f"{self.checkpoint_path} has {state.get('steps_per_epoch')} steps per epoch but "
-                                  f"this recipe gives {self.steps_per_epoch}; resume with the run's own recipe")
-        step = int(state["step"])
-        cfg = self.recipe.train
-        if step > cfg.epochs * self.steps_per_epoch:
-            raise CheckpointError(f"{self.checkpoint_path} is at step {step}, past the {cfg.epochs} epoch(s) "
-                                  f"({cfg.epochs * self.steps_per_epoch} steps) of train.epochs={cfg.epochs}; "
-                                  f"resume with at least {math.ceil(step / self.steps_per_epoch)} epochs")
-        try:
-            method.load_state_dict(state["method"])
-        except RuntimeError as exc:
-            raise CheckpointError(f"{self.checkpoint_path} does not fit this recipe's nets: "
-                                  f"{str(exc).splitlines()[0]}") from None
-        own = {"rng": state["rng"], "losses": state["losses"], "buffers": None}
-        ranks = state.get("ranks")
-        if self.world > 1:
-            if ranks is None or len(ranks) != self.world:
-                raise CheckpointError(f"{self.checkpoint_path} holds the state of "
-                                      f"{len(ranks) if ranks else 1} process(es), not of this run's {self.world}")
-            own = ranks[self.rank]
-        opt_g.load_state_dict(state["opt_g"])
-        if opt_d:
-            opt_d.load_state_dict(state["opt_d"])
-        sched_g.load_state_dict(state["sched_g"])
-        if sched_d:
-            sched_d.load_state_dict(state["sched_d"])
-        scaler_g.load_state_dict(state["scaler_g"])
-        scaler_d.load_state_dict(state["scaler_d"])
-        if own["buffers"]:
-            with torch.no_grad():
-                for k, buf in method.named_buffers():
-                    if k in own["buffers"]:
-                        buf.copy_(own["buffers"][k])
-        for name, _, loss in losses:
-            if own["losses"].get(name):
-                loss.load_extra_state_dict(own["losses"][name])
-            params = trainable_loss_parameters(loss)
-            saved = state.get("loss_params", {}).get(name, {})
-            if set(params) != set(saved):
-                raise CheckpointError(f"{self.checkpoint_path} holds parameters {sorted(saved)} of loss {name!r}, "
-                                      f"which this recipe's loss has as {sorted(params)}")
-            with torch.no_grad():
-                for k, p in params.items():
-                    p.copy_(saved[k])
-        saved_validation = state.get("validation") or {}
-        for key in self.validation:
-            if key in saved_validation:
-                self.validation[key] = saved_validation[key]
-        self._resume_schedule(state.get("schedule"), step, [s for s in (sched_g, sched_d) if s])
-        set_rng_state(own["rng"])
-        return step
-
-    def _resume_schedule(self, saved: dict[str, int] | None, step: int, schedulers: list) -> None:
-        """A resumed run whose ``train.epochs`` / ``decay_epochs`` changed takes the new schedule from the epoch
-        it is in (its learning rate set now, not at the next epoch's end), and says so in one line."""
-        cfg = self.recipe.train
-        if not saved or (saved["epochs"], saved["decay_epochs"]) == (cfg.epochs, cfg.decay_epochs):
-            return
-        epoch = step // self.steps_per_epoch
-        factor = self._lr_factor(epoch)
-        for sched in schedulers:
-            for group, base in zip(sched.optimizer.param_groups, sched.base_lrs):
-                group["lr"] = base * factor
-            sched._last_lr = [g["lr"] for g in sched.optimizer.param_groups]
-        spe, base = self.steps_per_epoch, schedulers[0].base_lrs[0]
-        decay_from = (cfg.epochs - cfg.decay_epochs) * spe
-        total = cfg.epochs * spe
-        if not cfg.decay_epochs:
-            shape = f"constant at {base:g} to step {total}"
-        elif step < decay_from:
-            shape = f"constant at {base:g} to step {decay_from}, then decaying linearly each epoch to step {total}"
-        else:
-            shape = f"decaying linearly each epoch from step {decay_from} to step {total}"
-        self.log(f"schedule changed on resume (train.epochs {saved['epochs']} -> {cfg.epochs}, train.decay_epochs "
-                 f"{saved['decay_epochs']} -> {cfg.decay_epochs}): from step {step} the learning rate is "
-                 f"{base * factor:g}, {shape}")
-
     def _save_visuals(self, method: nn.Module, ctx: Any, step: int) -> Path:
         with torch.no_grad():
             rows = [t.detach().float().cpu() for t in method.visuals(ctx)]
         return save_grid(rows, self.run.sample_grid(step))
+
+
+class _TermAverages:
+    """The logged terms between two ``metrics.jsonl`` lines: each averaged over the steps that computed it, and the
+    pairs per second over the wall time since the last line."""
+
+    def __init__(self):
+        self._start()
+
+    def _start(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        self.steps, self.t0 = 0, time.perf_counter()
+
+    def add(self, terms: dict[str, Any]) -> None:
+        for k, v in terms.items():
+            self.sums[k] = self.sums.get(k, 0.0) + float(v)
+            self.counts[k] = self.counts.get(k, 0) + 1
+        self.steps += 1
+
+    def take(self, pairs_per_step: int) -> dict[str, float]:
+        """The averages and the pairs per second, starting a new interval."""
+        elapsed = time.perf_counter() - self.t0
+        out = {**{k: v / self.counts[k] for k, v in self.sums.items()},
+               "pairs_per_s": self.steps * pairs_per_step / max(elapsed, 1e-9)}
+        self._start()
+        return out
 
 
 def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str = "cpu") -> nn.Module:
