@@ -330,11 +330,23 @@ def recipes_check(
 def recipes_reference(
     out: Annotated[Optional[Path], typer.Option(help="Write the Markdown here (docs/reference.md) instead of "
                                                      "printing it.", dir_okay=False)] = None,
+    distribution: Annotated[Optional[str], typer.Option(help="Instead, the reference of the plugins this installed "
+                                                             "distribution declares (a plugin package's own "
+                                                             "options tables).")] = None,
 ):
     """Print (or write) the recipe reference: every section, key, type, default, bound and description of a
-    recipe and of each plugin's options, generated from the schema."""
-    from .reference import render_reference, write_reference
+    recipe and of each plugin's options, generated from the schema; with --distribution, the options tables of the
+    plugins that one installed distribution declares."""
+    from .reference import (render_distribution_reference, render_reference, write_distribution_reference,
+                            write_reference)
 
+    if distribution is not None:
+        if out is None:
+            sys.stdout.write(render_distribution_reference(distribution))
+            return
+        written = write_distribution_reference(distribution, out)
+        console.print(f"written {written}", highlight=False, markup=False, soft_wrap=True)
+        return
     if out is None:
         sys.stdout.write(render_reference())
         return

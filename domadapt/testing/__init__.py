@@ -30,8 +30,8 @@ from ..examples import tiny_recipe_data
 from .conformance import (ConformanceError, ConformanceReport, check_dataset, check_loss, check_method, check_task,
                           check_transform)
 
-__all__ = ["SyntheticShapes", "tiny_recipe_data", "report_figure_size", "saved_task_result", "ddp_fit_command", "ddp_fit",
-           "DDP_ENV", "check_method", "check_loss", "check_dataset", "check_task", "check_transform",
+__all__ = ["SyntheticShapes", "tiny_recipe_data", "report_figure_size", "saved_task_result", "ddp_fit_command",
+           "ddp_fit", "DDP_ENV", "check_method", "check_loss", "check_dataset", "check_task", "check_transform",
            "ConformanceError", "ConformanceReport"]
 
 
