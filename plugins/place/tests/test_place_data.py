@@ -145,12 +145,12 @@ def test_channels_option(tmp_path):
 
 def test_check_pass_headers_reads_headers_only(tmp_path, monkeypatch):
     paths = [png(tmp_path / f"{i}.png") for i in range(3)]
-    import domadapt_place.data as data
+    import domadapt_place.data_pass as data_pass
 
     def no_decode(*a, **k):
         raise AssertionError("a pass check must not decode images")
 
-    monkeypatch.setattr(data, "read_image", no_decode)
+    monkeypatch.setattr(data_pass, "read_image", no_decode)
     assert check_pass_headers(paths, "here").width == 16
 
 

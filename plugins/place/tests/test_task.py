@@ -316,7 +316,7 @@ def test_a_source_without_positions_is_one_line_naming_the_pass(route, tmp_path,
 def test_check_data_reads_no_image(tmp_path, monkeypatch):
     # The coverage check runs on every pass before training: from the names alone, never the pixels.
     far_queries(tmp_path)
-    monkeypatch.setattr("domadapt_place.data.read_image", lambda *a, **k: pytest.fail("an image was read"))
+    monkeypatch.setattr("domadapt_place.data_pass.read_image", lambda *a, **k: pytest.fail("an image was read"))
     src = VPRFolderSource(build(VPRFolderSource.Config, {"root": str(tmp_path), "pass_name": "database"}))
     tgt = VPRFolderSource(build(VPRFolderSource.Config, {"root": str(tmp_path), "pass_name": "queries"}))
     small = {"ns": [1], "recall_ns": [1]}  # the 4 queries are the map in direction ba

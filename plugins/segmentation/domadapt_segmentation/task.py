@@ -25,80 +25,26 @@ Each protocol's head is seeded from ``env.seed`` alone (``repeats`` heads from `
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import math
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import torch
-import torch.nn.functional as F
 
-from domadapt.plugin import (NATIVE, PROTOCOL_TITLES, DataError, HeadTraining, RecipeError, ReportFigure,
-                             ReportSection, Task, TaskEnv, TaskResult, bounded, fused_conv, registry, resize,
-                             resize_target)
+from domadapt.plugin import (NATIVE, RecipeError, ReportSection, Task, TaskEnv, TaskResult, bounded, registry)
 
 from . import metrics as M
 from .data import CLASS_NAMES
-from .nets import _SegmentationNet, fused_conv_available, prepare_for_inference
+from .head_fit import fit_head, head_seed
+from .inputs import crop_rescale, describe_split, load_split, short_name, training_set
+from .report import overlay_indices, report_sections, write_files
+from .scoring import inference_path, score_head
+from .table import NET_TITLES, TABLE_TITLES, class_average, row_key, row_title, table_row
 
 __all__ = ["SegmentationTask", "PROTOCOLS", "TABLE_TITLES", "crop_rescale"]
 
 PROTOCOLS = ("source_only", "adapted", "target_only")
-# Table II's columns: per-class accuracy of all nine classes (the paper shows unlabeled too), the class average
-# (over the nine: the paper's figures are the mean of its nine columns), mean IoU. Short titles keep the printed
-# table narrow.
-TABLE_TITLES = {"unlabeled": "unlab", "car": "car", "person": "person", "bike": "bike", "curve": "curve", "car_stop": "stop",
-                "guardrail": "guard", "color_cone": "cone", "bump": "bump"}
-NET_TITLES = {"mfnet": "MFNet", "segnet": "SegNet", "segnet_vgg16": "SegNet-VGG16"}
-SPLIT_TITLES = {"test": "", "test_day": "day", "test_night": "night", "val": "val", "train": "train"}
-
-
-def _short(source: Any) -> str:
-    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Source")
-
-
-def crop_rescale(x: torch.Tensor, mask: torch.Tensor, rate: float, generator: torch.Generator
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The official MFNet training crop: cut a random box that drops up to ``rate`` of the height and of the width
-    at each side, then resize it back to the full size — the image bilinearly, the mask by nearest neighbour (the
-    official code resizes labels with PIL's default filter, which is bicubic in current Pillow and invents class
-    ids at borders; see docs/fidelity.md).
-
-    Args:
-        x: (C, H, W) input (raw or encoded; any range).
-        mask: (H, W) class ids.
-        rate: the fraction of each side that may be cut (0: no crop).
-        generator: the draws.
-    """
-    if rate <= 0:
-        return x, mask
-    h, w = x.shape[-2:]
-
-    def draw(lo: int, hi: int) -> int:
-        return lo if hi <= lo else int(torch.randint(lo, hi, (), generator=generator))
-    top, left = draw(0, int(h * rate)), draw(0, int(w * rate))
-    bottom, right = draw(int(math.ceil(h - h * rate)), h + 1), draw(int(math.ceil(w - w * rate)), w + 1)
-    bottom, right = max(bottom, top + 1), max(right, left + 1)
-    x_c = x[:, top:bottom, left:right]
-    m_c = mask[top:bottom, left:right]
-    if tuple(x_c.shape[-2:]) != (h, w):
-        x_c = torch.nn.functional.interpolate(x_c.unsqueeze(0).float(), size=(h, w), mode="bilinear",
-                                              align_corners=False, antialias=True)[0].to(x.dtype)
-        m_c = resize_target(m_c, (h, w))
-    return x_c, m_c
-
-
-@dataclass
-class _Set:
-    """A protocol's training inputs held in memory: (N, C, H, W) float16 and (N, H, W) uint8 class ids."""
-
-    x: torch.Tensor
-    y: torch.Tensor
-    names: list[str]
 
 
 class SegmentationTask(Task):
@@ -227,20 +173,6 @@ class SegmentationTask(Task):
         need += [("B", s, f"the target {s} split") for s in cfg.test_splits]
         return need
 
-    @staticmethod
-    def _where(source: Any, split: str, domain: str) -> str:
-        return f"the {'source' if domain == 'A' else 'target'} {split} split ({_short(source)})"
-
-    def _load(self, source: Any, split: str, domain: str):
-        accepted = tuple(getattr(source, "splits", ("train", "test")))
-        if split not in accepted:
-            raise RecipeError(f"{_short(source)} has no split {split!r} (it has {', '.join(accepted)}); change "
-                              f"task.train_split / task.test_splits", "task.test_splits")
-        dataset = source.load(split)
-        if len(dataset) == 0:
-            raise DataError(f"{self._where(source, split, domain)} has no images")
-        return dataset
-
     @classmethod
     def conformance_recipe(cls, workdir):
         """Eight generated 32 x 48 driving scenes per domain (RGB, thermal), one epoch of one MFNet head per
@@ -264,7 +196,7 @@ class SegmentationTask(Task):
         self._classes(source, target)
         for domain, split, _ in self._splits_needed():
             src = source if domain == "A" else target
-            self._load(src, split, domain)
+            load_split(src, split, domain)
             check = getattr(src, "check", None)
             if callable(check):
                 check(split)
@@ -277,252 +209,7 @@ class SegmentationTask(Task):
                               f"{getattr(target, 'class_names')}; segmentation needs one class list", "data")
         return names.pop() if names else CLASS_NAMES
 
-    def _size(self, env: TaskEnv) -> Any:
-        size = self.config.encode_size
-        return env.image_size if size is None else size
-
-    def _stream(self, env: TaskEnv, protocol: str, dataset: Any, domain: str):
-        """(inputs, targets) batches of one split as the protocol's head sees them."""
-        size, bs = self._size(env), self.config.encode_batch
-        if protocol == "adapted":
-            return env.encoded(dataset, domain, size, bs, towards="B", with_targets=True)
-        return env.batches(dataset, size, bs, with_targets=True)
-
-    @staticmethod
-    def _masks(targets: Any, where: str) -> torch.Tensor:
-        mask = targets.get("mask") if isinstance(targets, dict) else targets
-        if not isinstance(mask, torch.Tensor) or mask.ndim != 3:
-            kind = type(targets).__name__
-            raise DataError(f"{where} gives no masks (its targets collate to a {kind}, not an (N, H, W) tensor); "
-                            f"segmentation needs a source with pixel labels, e.g. mfnet or synthetic_driving")
-        return mask
-
-    def _names(self, dataset: Any, start: int, n: int) -> list[str]:
-        name = getattr(dataset, "name", None)
-        return [name(i) if callable(name) else str(i) for i in range(start, start + n)]
-
-    def _training_set(self, env: TaskEnv, protocol: str) -> _Set:
-        domain = "B" if protocol == "target_only" else "A"
-        source = env.target if domain == "B" else env.source
-        dataset = self._load(source, self.config.train_split, domain)
-        where = self._where(source, self.config.train_split, domain)
-        xs, ys, names = [], [], []
-        for x, t in self._stream(env, protocol, dataset, domain):
-            masks = self._masks(t, where)
-            xs.append(x.half())
-            ys.append(masks.to(torch.uint8))
-            names += self._names(dataset, len(names), x.shape[0])
-        x, y = torch.cat(xs), torch.cat(ys)
-        if x.ndim != 4:
-            raise RecipeError(f"method {env.method_name!r} encodes to shape {tuple(x.shape[1:])}; segmentation "
-                              f"needs (C, H, W) images", "task")
-        return _Set(x, y, names)
-
-    # ---- one head -----------------------------------------------------------------------------------------------
-
-    def _precision(self, env: TaskEnv):
-        if self.config.mixed_precision and getattr(env.precision, "dtype", None) is not None:
-            return env.precision
-        return None
-
-    def _held_out(self, protocol: str, n: int) -> int:
-        """How many of the ``n`` training images ``val_fraction`` holds out (the last ones)."""
-        cfg = self.config
-        if not cfg.val_fraction:
-            return 0
-        held = max(1, round(cfg.val_fraction * n))
-        if n - held < cfg.batch_size:
-            raise DataError(f"protocol {protocol!r}: {n} training images; holding out {held} (task.val_fraction "
-                            f"{cfg.val_fraction}) leaves {n - held}, fewer than task.batch_size {cfg.batch_size}")
-        return held
-
-    @torch.no_grad()
-    def _held_out_miou(self, env: TaskEnv, head: torch.nn.Module, x: torch.Tensor, y: torch.Tensor,
-                       num_classes: int) -> float:
-        """The head's mIoU (percent, the task's convention) on held-out training images ``x`` / ``y``."""
-        device = torch.device(env.device)
-        precision = self._precision(env)
-        layout = torch.channels_last if precision is not None else torch.contiguous_format
-        autocast = precision.autocast if precision is not None else contextlib.nullcontext
-        head.eval()
-        total = torch.zeros(num_classes, num_classes, dtype=torch.long)
-        for xs, ys in zip(x.split(self.config.encode_batch), y.split(self.config.encode_batch)):
-            with autocast():
-                logits = head(xs.to(device).float().contiguous(memory_format=layout))
-            pred = logits.argmax(1).cpu()
-            for j in range(pred.shape[0]):
-                total += M.confusion_matrix(pred[j], ys[j].long(), num_classes)
-        miou = M.segmentation_scores(total, self.config.convention)["miou"]
-        return 0.0 if miou is None else 100.0 * miou
-
-    def _fit(self, env: TaskEnv, net: str, protocol: str, data: _Set, num_classes: int, seed: int
-             ) -> tuple[torch.nn.Module, dict[str, Any]]:
-        """Train one head; returns it and what its training recorded (``epochs`` run; with a held-out share the
-        ``curve`` of (epoch, mean training loss, held-out mIoU), ``best_epoch`` and why it ``stopped``)."""
-        cfg = self.config
-        device = torch.device(env.device)
-        precision = self._precision(env)
-        total_n = data.x.shape[0]
-        held = self._held_out(protocol, total_n)
-        n = total_n - held
-        if n < cfg.batch_size:
-            raise DataError(f"protocol {protocol!r}: {n} training images, fewer than task.batch_size "
-                            f"{cfg.batch_size} (the last partial batch is dropped)")
-        per_epoch = n // cfg.batch_size
-        title = f"{net} head ({protocol})" if cfg.repeats == 1 else f"{net} head ({protocol}, seed {seed})"
-        info: dict[str, Any] = {"epochs": 0, "train_images": n, "held_out_images": held}
-        curve: list[list[float]] = []
-        best, best_epoch, best_state = -math.inf, 0, None
-        # Seeded inside the block, the caller's random state restored after it.
-        with HeadTraining(f"segmentation head ({protocol})", cfg.epochs * per_epoch, device, precision=precision,
-                          progress=env.progress, seed=seed, title=title) as run:
-            layout = run.layout
-            shuffle = torch.Generator().manual_seed(seed)
-            head_cls = registry.load("heads", net)
-            head = head_cls(in_channels=int(data.x.shape[1]), num_classes=num_classes).to(device).float()
-            head = head.to(memory_format=layout)
-            run.optimizer(head.parameters(), cfg.optimizer, cfg.lr, momentum=cfg.momentum,
-                          weight_decay=cfg.weight_decay)
-            for epoch in range(cfg.epochs):
-                run.set_lr(cfg.lr * cfg.lr_decay ** epoch)
-                head.train()
-                order = torch.randperm(n, generator=shuffle)[: per_epoch * cfg.batch_size]
-                loss_sum = torch.zeros((), dtype=torch.float64)
-                for idx in order.split(cfg.batch_size):
-                    xs, ys = [], []
-                    for i in idx.tolist():
-                        x, y = data.x[i], data.y[i]
-                        x, y = crop_rescale(x, y, cfg.crop_rate, shuffle)
-                        if cfg.flip and torch.rand((), generator=shuffle).item() < 0.5:
-                            x, y = x.flip(-1), y.flip(-1)
-                        xs.append(x)
-                        ys.append(y)
-                    x = torch.stack(xs).to(device).float().contiguous(memory_format=layout)
-                    y = torch.stack(ys).to(device).long()
-                    with run.autocast():
-                        logits = head(x)
-                    # Cross entropy over all classes, unlabeled included, as the MFNet code trains.
-                    loss = F.cross_entropy(logits.float(), y)
-                    run.step(loss, epoch + 1)
-                    loss_sum += loss.detach().double().cpu()
-                info["epochs"] = epoch + 1
-                if not held:
-                    continue
-                score = self._held_out_miou(env, head, data.x[n:], data.y[n:], num_classes)
-                curve.append([epoch + 1, round(float(loss_sum) / per_epoch, 5), round(score, 3)])
-                if score > best:
-                    best, best_epoch = score, epoch + 1
-                    best_state = {k: v.detach().clone() for k, v in head.state_dict().items()}
-                elif cfg.patience and epoch + 1 - best_epoch >= cfg.patience:
-                    break
-        if held:
-            stopped = "patience" if info["epochs"] < cfg.epochs else "budget"
-            info.update(curve=curve, best_epoch=best_epoch, best_held_out_miou=best, stopped=stopped)
-            head.load_state_dict(best_state)
-            why = (f"no gain for {cfg.patience} epochs" if stopped == "patience"
-                   else f"the budget of {cfg.epochs} epochs reached"
-                   + (", still improving" if cfg.epochs - best_epoch < max(cfg.patience, 1) else ""))
-            env.log(f"{title}: best held-out mIoU {best:.1f} at epoch {best_epoch} of {info['epochs']} "
-                    f"({held} held-out images); stopped: {why}")
-        head.eval()  # scored as the held-out criterion chose it (or the last epoch): no test split selects
-        return head, info
-
-    def _inference_path(self, env: TaskEnv) -> str:
-        """The line ``run`` logs once: how this package's heads are scored here, and why."""
-        precision = self._precision(env)
-        bf16 = precision is not None and precision.dtype == torch.bfloat16
-        dtype = torch.bfloat16 if bf16 else torch.float32
-        layout = ", channels_last" if precision is not None else ""
-        head = (f"segmentation heads scored as prepared copies (batch norm folded, {'bf16' if bf16 else 'fp32'}"
-                f"{layout})")
-        if torch.device(env.device).type != "cpu":
-            return head
-        if fused_conv_available(dtype):
-            return f"{head} with fused oneDNN convolutions"
-        return f"{head} with plain convolutions: {fused_conv(dtype).reason}"
-
-    @torch.no_grad()
-    def _score(self, env: TaskEnv, protocol: str, head: torch.nn.Module, dataset: Any, where: str,
-               num_classes: int, keep: set[int]) -> tuple[torch.Tensor, list[dict], dict[int, torch.Tensor]]:
-        """The split's confusion matrix, per-image figures, and the predictions of the images in ``keep``."""
-        device = torch.device(env.device)
-        precision = self._precision(env)
-        layout = torch.channels_last if precision is not None else torch.contiguous_format
-        autocast = precision.autocast if precision is not None else contextlib.nullcontext
-        if self.config.fast_inference and isinstance(head, _SegmentationNet):
-            bf16 = precision is not None and precision.dtype == torch.bfloat16
-            head = prepare_for_inference(head, dtype=torch.bfloat16 if bf16 else None,
-                                         channels_last=precision is not None)
-            if bf16:
-                autocast = contextlib.nullcontext  # the prepared copy computes in bf16 itself
-        total = torch.zeros(num_classes, num_classes, dtype=torch.long)
-        per_image: list[dict] = []
-        kept: dict[int, torch.Tensor] = {}
-        start = 0
-        for x, t in self._stream(env, protocol, dataset, "B"):
-            truth = self._masks(t, where)
-            with autocast():
-                logits = head(x.to(device).contiguous(memory_format=layout))
-            pred = logits.argmax(1).cpu()
-            names = self._names(dataset, start, x.shape[0])
-            for j in range(x.shape[0]):
-                i = start + j
-                try:
-                    cm = M.confusion_matrix(pred[j], truth[j], num_classes)
-                except ValueError as exc:
-                    raise DataError(f"{where}, image {names[j]!r}: {exc}") from None
-                total += cm
-                s = M.json_scores(M.segmentation_scores(cm, self.config.convention))  # percent
-                per_image.append({"name": names[j], "pixel_accuracy": s["pixel_accuracy"],
-                                  "mIoU": s["miou"], "iou": s["iou"]})
-                if i in keep:
-                    kept[i] = pred[j].to(torch.uint8)
-            start += x.shape[0]
-        return total, per_image, kept
-
-    # ---- the table ----------------------------------------------------------------------------------------------
-
-    def _accuracies(self, scores: dict) -> list[float | None]:
-        return scores["recall"] if self.config.accuracy == "recall" else scores["accuracy"]
-
-    def _class_average(self, scores: dict) -> float | None:
-        """The mean of the per-class accuracies the table shows, over the classes where one is defined."""
-        values = [v for v in self._accuracies(scores) if v is not None]
-        return sum(values) / len(values) if values else None
-
-    def _row(self, scores: dict, classes: tuple[str, ...]) -> dict[str, float]:
-        row = {}
-        accuracies = self._accuracies(scores)
-        for k, name in enumerate(classes):
-            if name in TABLE_TITLES and accuracies[k] is not None:
-                # undefined (no pixel of the class in the split): left out, shown as "-"
-                row[TABLE_TITLES[name]] = 100.0 * accuracies[k]
-        for key, value in (("avg", self._class_average(scores)), ("mIoU", scores["miou"])):
-            if value is not None:
-                row[key] = 100.0 * value
-        return row
-
-    def _row_key(self, net: str, protocol: str, split: str) -> str:
-        first = self.config.test_splits[0]
-        key = protocol if split == first else f"{protocol}.{SPLIT_TITLES.get(split, split)}"
-        return key if len(self.config.nets) == 1 else f"{net}:{key}"
-
-    def _row_title(self, env: TaskEnv, net: str, protocol: str, split: str | None) -> str:
-        title = {"source_only": "Source only", "target_only": "Target only"}.get(protocol)
-        if title is None:
-            title = {"cyclegan": "CycleGAN", "mdi": "MDI", "identity": "Identity"}.get(env.method_name,
-                                                                                     env.method_name)
-        if len(self.config.nets) > 1:
-            title = f"{NET_TITLES.get(net, net)} {title}"
-        suffix = SPLIT_TITLES.get(split, split) if split is not None else ""
-        return title if split == self.config.test_splits[0] or not suffix else f"{title} ({suffix})"
-
-    @staticmethod
-    def _head_seed(env: TaskEnv):
-        if torch.device(env.device).type == "cuda":
-            index = torch.device(env.device).index
-            return torch.random.fork_rng(devices=[index if index is not None else torch.cuda.current_device()])
-        return torch.random.fork_rng(devices=[])
+    # ---- the run -------------------------------------------------------------------------------------------------
 
     def run(self, env: TaskEnv) -> TaskResult:
         """Train and score one head per configured net and protocol (``repeats`` heads each).
@@ -543,9 +230,9 @@ class SegmentationTask(Task):
         classes = self._classes(env.source, env.target)
         k = len(classes)
         if cfg.fast_inference:
-            env.log(self._inference_path(env))
-        tests = {s: self._load(env.target, s, "B") for s in cfg.test_splits}
-        keep = {s: self._overlay_indices(len(d)) for s, d in tests.items()}
+            env.log(inference_path(cfg, env))
+        tests = {s: load_split(env.target, s, "B") for s in cfg.test_splits}
+        keep = {s: overlay_indices(cfg, len(d)) for s, d in tests.items()}
         rows: dict[str, dict[str, float]] = {}
         titles: dict[str, str] = {}
         details: dict[str, Any] = {"convention": cfg.convention, "accuracy": cfg.accuracy, "nets": cfg.nets,
@@ -555,7 +242,7 @@ class SegmentationTask(Task):
         predictions: dict[str, dict[str, dict[int, torch.Tensor]]] = {s: {} for s in tests}
         for protocol in cfg.protocols:
             t0 = time.perf_counter()
-            data = self._training_set(env, protocol)
+            data = training_set(cfg, env, protocol)
             encode_s = time.perf_counter() - t0
             for net in cfg.nets:
                 totals = {s: torch.zeros(k, k, dtype=torch.long) for s in tests}
@@ -563,19 +250,19 @@ class SegmentationTask(Task):
                 for r in range(cfg.repeats):
                     seed = env.seed + r
                     # fork_rng: seeding a head must not change the random state of the caller (the core's run).
-                    with self._head_seed(env):
+                    with head_seed(env):
                         t1 = time.perf_counter()
-                        head, fitted = self._fit(env, net, protocol, data, k, seed)
+                        head, fitted = fit_head(cfg, env, net, protocol, data, k, seed)
                         per_head: dict[str, Any] = {"seed": seed, "train_seconds": time.perf_counter() - t1,
                                                     **fitted, "splits": {}}
                         for split, dataset in tests.items():
-                            where = self._where(env.target, split, "B")
+                            where = describe_split(env.target, split, "B")
                             first = r == 0 and net == cfg.nets[0]
-                            cm, per_image, kept = self._score(env, protocol, head, dataset, where, k,
-                                                              keep[split] if first else set())
+                            cm, per_image, kept = score_head(cfg, env, protocol, head, dataset, where, k,
+                                                             keep[split] if first else set())
                             totals[split] += cm
                             sc = M.segmentation_scores(cm, cfg.convention)
-                            avg = self._class_average(sc)
+                            avg = class_average(cfg, sc)
                             per_head["splits"][split] = {
                                 "mIoU": None if sc["miou"] is None else 100.0 * sc["miou"],
                                 "avg": None if avg is None else 100.0 * avg}
@@ -591,7 +278,7 @@ class SegmentationTask(Task):
                                        "heads": heads, "splits": {}}
                 for split, cm in totals.items():
                     scores = M.segmentation_scores(cm, cfg.convention, class_names=classes)
-                    row = self._row(scores, classes)
+                    row = table_row(cfg, scores, classes)
                     if cfg.repeats > 1:
                         for name in ("mIoU", "avg"):
                             values = torch.tensor([h["splits"][split][name] for h in heads
@@ -599,140 +286,25 @@ class SegmentationTask(Task):
                             if values.numel() > 1:
                                 row[name] = float(values.mean())
                                 row[f"{name}_std"] = float(values.std())
-                    key = self._row_key(net, protocol, split)
+                    key = row_key(cfg, net, protocol, split)
                     rows[key] = row
-                    titles[key] = self._row_title(env, net, protocol, split)
+                    titles[key] = row_title(cfg, env, net, protocol, split)
                     out["splits"][split] = {"test_size": len(tests[split]), "scores": M.json_scores(scores),
                                             "confusion_matrix": cm.tolist()}
                 details["results"].setdefault(net, {})[protocol] = out
             del data
-        self._write_files(env, tests, keep, predictions, classes, csv_rows)
+        write_files(cfg, env, tests, keep, predictions, classes, csv_rows)
         # Grouped as Table II is: per net, the protocols of one split, then the next split.
-        order = [self._row_key(n, p, s) for n in cfg.nets for s in tests for p in cfg.protocols]
+        order = [row_key(cfg, n, p, s) for n in cfg.nets for s in tests for p in cfg.protocols]
         nets = "/".join(NET_TITLES.get(n, n) for n in cfg.nets)
-        title = f"Segmentation {_short(env.source)} -> {_short(env.target)}: {nets}, per-class accuracy, mIoU (%)"
+        title = (f"Segmentation {short_name(env.source)} -> {short_name(env.target)}: {nets}, per-class accuracy, "
+                 f"mIoU (%)")
         return TaskResult(task="segmentation", rows={key: rows[key] for key in order}, details=details,
                           title=title, row_titles={key: titles[key] for key in order})
 
     # ---- the run report -----------------------------------------------------------------------------------------
 
     def report_sections(self, result: TaskResult, files: Path) -> list[ReportSection]:
-        """The overlay grids the run wrote (``segmentation/overlays_<split>.png``, each with its class legend) and,
-        per net and test split, the per-class IoU of every protocol as grouped bars drawn from the details."""
-        from .plots import iou_bars_png
-
-        d = result.details if isinstance(result.details, dict) else {}
-        results = d.get("results") if isinstance(d.get("results"), dict) else {}
-        nets = [n for n in (d.get("nets") or list(results)) if isinstance(results.get(n), dict)]
-        splits: list[str] = []
-        for net in nets:
-            for out in results[net].values():
-                splits += [s for s in (out.get("splits") or {}) if s not in splits]
-
-        def title(net: str, protocol: str) -> str:
-            """The protocol's row title without a split suffix (the first test split's row)."""
-            key = self._row_key(net, protocol, self.config.test_splits[0])
-            return result.row_titles.get(key) or PROTOCOL_TITLES.get(protocol, protocol)
-
-        figures: list[ReportFigure] = []
-        folder = Path(files) / "segmentation"
-        shown = [s for s in splits if (folder / f"overlays_{s}.png").is_file()]
-        shown += sorted(p.stem.removeprefix("overlays_") for p in folder.glob("overlays_*.png")
-                        if p.stem.removeprefix("overlays_") not in shown)
-        first_net = nets[0] if nets else None
-        for split in shown:
-            protocols = list(results.get(first_net, {})) if first_net else []
-            heads = ", ".join(title(first_net, p) for p in protocols) if protocols else "each protocol"
-            seed = next((out["heads"][0].get("seed") for out in results.get(first_net, {}).values()
-                         if out.get("heads")), None)
-            which = f"{NET_TITLES.get(first_net, first_net)} head" if first_net else "head"
-            if seed is not None:
-                which += f" of seed {seed}"
-            size = next((out["splits"][split].get("test_size") for out in results.get(first_net, {}).values()
-                         if split in (out.get("splits") or {})), None)
-            of = f", {min(self.config.overlays, size)} of its {size} images" if isinstance(size, int) else ""
-            figures.append(ReportFigure(
-                f"Predictions on the target {split} split{of}: a row per image, named above it. Columns: the input "
-                f"(RGB and thermal side by side where the images have both), its ground truth, then the prediction "
-                f"of each protocol ({heads}; the {which}), every mask tinted over the grey (thermal) image. The "
-                f"legend under the grid names the colour of every class; unlabeled is left untinted.",
-                path=folder / f"overlays_{split}.png"))
-        classes = [str(c) for c in d.get("classes") or []]
-        convention = d.get("convention")
-        for net in nets:
-            for split in splits:
-                series: dict[str, list[float | None]] = {}
-                test_size, repeats = None, 0
-                for protocol, out in results[net].items():
-                    part = (out.get("splits") or {}).get(split)
-                    scores = part.get("scores") if isinstance(part, dict) else None
-                    iou = scores.get("iou") if isinstance(scores, dict) else None
-                    if not isinstance(iou, list) or (classes and len(iou) != len(classes)):
-                        continue
-                    miou = scores.get("miou")
-                    label = title(net, protocol)
-                    series[f"{label} (mIoU {miou:.1f})" if isinstance(miou, (int, float)) else label] = iou
-                    test_size = part.get("test_size", test_size)
-                    repeats = max(repeats, len(out.get("heads") or []))
-                if not series:
-                    continue
-                names = classes or [f"class {i}" for i in range(len(next(iter(series.values()))))]
-                net_title = NET_TITLES.get(net, net)
-                png = iou_bars_png(names, series, title=f"{net_title}, target {split} split: per-class IoU")
-                pooled = f"the confusion matrix summed over the {repeats} heads" if repeats > 1 else \
-                    "the confusion matrix of the split"
-                unlabeled = " Unlabeled has no IoU under the MFNet code's convention (n/a)." \
-                    if convention == "mfnet" else ""
-                images = f" ({test_size} images)" if test_size else ""
-                figures.append(ReportFigure(
-                    f"{net_title} heads on the target {split} split{images}: per-class IoU. x: the class; y: its "
-                    f"intersection over union (%), one bar per protocol (the legend gives each protocol's mIoU), "
-                    f"from {pooled}; n/a: no figure (no pixel of the class in the split, or not scored)."
-                    f"{unlabeled}", png=png))
-        if not figures:
-            return []
-        return [ReportSection(result.title or result.task, figures)]
-
-    # ---- files --------------------------------------------------------------------------------------------------
-
-    def _overlay_indices(self, n: int) -> set[int]:
-        m = min(self.config.overlays, n)
-        return {round(i * (n - 1) / max(m - 1, 1)) for i in range(m)} if m else set()
-
-    def _write_files(self, env: TaskEnv, tests: dict, keep: dict, predictions: dict, classes: tuple[str, ...],
-                     csv_rows: list[dict]) -> None:
-        if env.run_dir is None:
-            return
-        from .plots import save_overlays
-
-        out = Path(env.run_dir) / "segmentation"
-        out.mkdir(parents=True, exist_ok=True)
-        fields = ["net", "protocol", "seed", "split", "name", "pixel_accuracy", "mIoU"] + \
-            [f"iou_{c}" for c in classes]
-        tmp = out / "per_image.csv.tmp"
-        with open(tmp, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=fields)
-            writer.writeheader()
-            for row in csv_rows:
-                iou = row.get("iou") or [None] * len(classes)
-                writer.writerow({**{k: row[k] for k in fields[:7]},
-                                 **{f"iou_{c}": ("" if v is None else f"{v:.4f}") for c, v in zip(classes, iou)}})
-        os.replace(tmp, out / "per_image.csv")
-        for split, dataset in tests.items():
-            indices = sorted(keep[split])
-            if not indices:
-                continue
-            images, truths = [], []
-            for i in indices:
-                image, target = dataset[i]
-                size = self._size(env)
-                hw = None if size == NATIVE else size
-                images.append(resize(image, hw))  # RGB + thermal (4 channels) are shown side by side
-                mask = target.get("mask") if isinstance(target, dict) else target
-                truths.append(resize_target(mask, hw) if hw is not None else mask)
-            preds = {self._row_title(env, self.config.nets[0], p, None): [predictions[split][p][i] for i in indices]
-                     for p in self.config.protocols if p in predictions[split]}
-            names = self._names(dataset, 0, len(dataset))
-            save_overlays(out / f"overlays_{split}.png", images, truths, preds, list(classes),
-                          titles=[names[i] for i in indices])
-
+        """The overlay grids the run wrote and the per-class IoU bars of every net and test split: see
+        :func:`.report.report_sections`."""
+        return report_sections(self.config, result, files)

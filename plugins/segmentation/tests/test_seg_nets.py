@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from domadapt.plugin import Capability, fused_conv
-from domadapt_segmentation import nets
+from domadapt_segmentation import blocks, inference
 from domadapt_segmentation.nets import SEGMENTATION_NETS, ConvBNAct, MFNet, SegNet, SegNetVGG16, prepare_for_inference
 
 
@@ -253,15 +253,15 @@ def test_prepared_bf16_channels_last_is_close_to_fp32(cls, channels, fused):
 def test_prepared_bf16_falls_back_where_the_cpu_refuses_the_fused_primitive(cls, channels, monkeypatch):
     # What an AVX2-only CPU does, on every machine: the capability says no for bf16, so the default prepared copy
     # never calls the fused op in bf16 (here it would raise, as oneDNN does there) and still computes the net.
-    real = nets._FUSED_CONV
+    real = blocks._FUSED_CONV
 
     def refuses_bf16(x, *args):
         if x.dtype == torch.bfloat16:
             raise RuntimeError("mkldnn_convolution: bf16 path needs the cpu support avx_ne_convert or avx512bw")
         return real(x, *args)
 
-    monkeypatch.setattr(nets, "_FUSED_CONV", refuses_bf16)
-    monkeypatch.setattr(nets, "fused_conv", lambda dtype: Capability("fused", dtype != torch.bfloat16, "test"))
+    monkeypatch.setattr(blocks, "_FUSED_CONV", refuses_bf16)
+    monkeypatch.setattr(blocks, "fused_conv", lambda dtype: Capability("fused", dtype != torch.bfloat16, "test"))
     torch.manual_seed(0)
     net = _randomise_batch_norms(cls(channels, 9)).eval()
     fast = prepare_for_inference(net, dtype=torch.bfloat16, channels_last=True)
@@ -283,16 +283,16 @@ def test_prepared_fused_equals_unfused(cls, channels, dtype):
     fused = prepare_for_inference(net, dtype=dtype, channels_last=True, fused=True)
     plain = prepare_for_inference(net, dtype=dtype, channels_last=True, fused=False)
     calls = []
-    real = nets._FUSED_CONV
+    real = blocks._FUSED_CONV
     x = torch.randn(1, channels, 64, 96)
     with torch.no_grad():
         try:
-            nets._FUSED_CONV = lambda *a: calls.append(1) or real(*a)
+            blocks._FUSED_CONV = lambda *a: calls.append(1) or real(*a)
             a = fused(x).float()
             n_fused = len(calls)
             b = plain(x).float()
         finally:
-            nets._FUSED_CONV = real
+            blocks._FUSED_CONV = real
     assert n_fused > 0 and len(calls) == n_fused  # the fused copy used it, the plain one never did
     if dtype == torch.float32:
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-4 * b.abs().max().item())
@@ -302,8 +302,10 @@ def test_prepared_fused_equals_unfused(cls, channels, dtype):
 
 
 def test_prepared_fused_true_is_refused_where_the_cpu_cannot(monkeypatch):
-    monkeypatch.setattr(nets, "fused_conv", lambda dtype: Capability(
-        "fused oneDNN conv+activation (bfloat16)", False, "oneDNN refuses it on this CPU (test CPU): needs avx512bw"))
+    refused = Capability("fused oneDNN conv+activation (bfloat16)", False,
+                         "oneDNN refuses it on this CPU (test CPU): needs avx512bw")
+    for module in (blocks, inference):  # where ConvBNAct reads the capability, where prepare_for_inference words it
+        monkeypatch.setattr(module, "fused_conv", lambda dtype: refused)
     with pytest.raises(ValueError, match=r"fused=True.*test CPU.*avx512bw"):
         prepare_for_inference(MFNet(4, 9).eval(), dtype=torch.bfloat16, fused=True)
 
@@ -323,7 +325,7 @@ def test_prepared_mfnet_reads_decode1_sub_pixel_exactly():
 @pytest.mark.parametrize("cls,channels", [(MFNet, 4), (SegNet, 3)])
 def test_prepared_copy_without_the_onednn_kernels(cls, channels, monkeypatch):
     # The path of GPUs and of torch builds without oneDNN: plain convolutions and activations, same results.
-    monkeypatch.setattr(nets, "_FUSED_CONV", None)
+    monkeypatch.setattr(blocks, "_FUSED_CONV", None)
     net = _randomise_batch_norms(cls(channels, 5)).eval()
     fast = prepare_for_inference(net, channels_last=True)
     x = torch.randn(1, channels, 32, 64)

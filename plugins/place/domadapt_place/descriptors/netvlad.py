@@ -16,6 +16,9 @@ a descriptor cache.
 
 Here the trunk is any timm model cropped at a feature level: ``resnet18`` up to ``layer3`` by default (trains on
 two CPU cores in minutes at 64-128 px), ``vgg16`` cropped at conv5_3 before its ReLU as in the paper.
+
+The layer, the trunk and its input are in :mod:`.netvlad_net`, the weak supervision and the loss in
+:mod:`.netvlad_supervision`; this module holds the descriptor plugin: its options, building, training, computing.
 """
 
 from __future__ import annotations
@@ -34,185 +37,16 @@ from domadapt.plugin import (DataError, HeadTraining, RecipeError, bounded, find
                              skip_unusable_triton)
 
 from .base import Descriptor, DescriptorEnv, ImageStream, l2_normalise
+from .netvlad_net import NetVLADLayer, _Trunk, prepare_images
+from .netvlad_supervision import place_masks, triplet_loss
 
 __all__ = ["NetVLADLayer", "NetVLADDescriptor", "triplet_loss", "place_masks", "find_pretrained_weights",
            "prepare_images"]
-
-_IMAGENET_MEAN = (0.485, 0.456, 0.406)
-_IMAGENET_STD = (0.229, 0.224, 0.225)
 
 # Where each known trunk is cropped: (timm feature index, whether to drop the ReLU that ends that level).
 # VGG-16 is cut at conv5_3 *before* its ReLU (paper, Sec. 5.1), so residuals may be negative as well as positive.
 _CROPS = {"vgg16": (4, True), "vgg16_bn": (4, True)}
 _RESNET_CROP = (3, False)  # layer3: stride 16, as conv5 of VGG-16
-
-
-class NetVLADLayer(nn.Module):
-    """The NetVLAD pooling layer (Arandjelović et al., CVPR 2016, Sec. 3.1, Eqs. 3-4).
-
-    Local descriptors are L2-normalised along channels first (the paper's ``vlad_preL2`` variant), softly
-    assigned to ``num_clusters`` centres by a 1×1 convolution and a softmax over clusters, and their residuals to
-    the centres summed per cluster, intra-normalised and L2-normalised. The assignment weights ``w_k, b_k`` and the
-    centres ``c_k`` of the residuals are separate parameters (decoupled, as the paper argues, so training can move
-    one without the other); :meth:`init_from_centres` ties them to k-means centres.
-
-    Args:
-        num_clusters: K.
-        dim: D, the channel count of the local descriptors.
-        normalise_input: L2-normalise local descriptors along channels before assignment.
-    """
-
-    def __init__(self, num_clusters: int = 64, dim: int = 256, normalise_input: bool = True):
-        super().__init__()
-        self.num_clusters = num_clusters
-        self.dim = dim
-        self.normalise_input = normalise_input
-        self.assign = nn.Conv2d(dim, num_clusters, kernel_size=1, bias=True)
-        self.centres = nn.Parameter(torch.randn(num_clusters, dim) * 0.1)
-        self.alpha = float("nan")  # set by init_from_centres
-
-    @torch.no_grad()
-    def init_from_centres(self, centres: torch.Tensor, descriptors: torch.Tensor | None = None,
-                          alpha: float | None = None) -> float:
-        """Set ``w_k = 2αc_k``, ``b_k = -α‖c_k‖²`` and the residual centres to ``centres``; returns α.
-
-        Without an explicit ``alpha``, α is chosen from ``descriptors`` (a sample of local descriptors, (M, D))
-        so that on average the nearest centre receives 100 times the assignment of the second nearest: the
-        soft assignment then starts close to VLAD's hard one while its gradient is not vanishingly small.
-        """
-        centres = centres.float()
-        if alpha is None:
-            if descriptors is None:
-                raise ValueError("init_from_centres needs descriptors or an explicit alpha")
-            d2 = torch.cdist(descriptors.float(), centres).square()
-            two = d2.topk(min(2, centres.shape[0]), dim=1, largest=False).values
-            gap = (two[:, -1] - two[:, 0]).mean().item() if two.shape[1] == 2 else 0.0
-            alpha = -math.log(0.01) / gap if gap > 0 else 1.0
-        self.alpha = float(alpha)
-        self.assign.weight.copy_((2.0 * alpha * centres)[:, :, None, None])
-        self.assign.bias.copy_(-alpha * centres.square().sum(1))
-        self.centres.copy_(centres)
-        return self.alpha
-
-    def soft_assignment(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, D, H, W) local descriptors → (B, K, H·W) assignments (Eq. 3), summing to 1 over K."""
-        if self.normalise_input:
-            x = F.normalize(x, p=2, dim=1)
-        return F.softmax(self.assign(x).flatten(2), dim=1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, D, H, W) → (B, K·D), cluster-major (the K residuals of D values, one after the other)."""
-        # In fp32 whatever the surrounding autocast: the intra-normalisation divides sums of small residuals, and
-        # bf16's 8-bit mantissa would make near-empty clusters noise. The layer is a small part of the cost.
-        with torch.autocast(device_type=x.device.type, enabled=False):
-            x = x.float()
-            if self.normalise_input:
-                x = F.normalize(x, p=2, dim=1)
-            a = F.softmax(self.assign(x).flatten(2), dim=1)  # (B, K, N)
-            # Σ_i a_k(x_i)(x_i − c_k) = Σ_i a_k(x_i) x_i − (Σ_i a_k(x_i)) c_k: one batched product instead of the
-            # (B, K, D, N) tensor of all residuals.
-            vlad = torch.bmm(a, x.flatten(2).transpose(1, 2)) - a.sum(2, keepdim=True) * self.centres[None]
-            vlad = F.normalize(vlad, p=2, dim=2)  # intra-normalisation
-            return F.normalize(vlad.flatten(1), p=2, dim=1)
-
-
-def triplet_loss(q: torch.Tensor, p: torch.Tensor, n: torch.Tensor, margin: float = 0.1) -> torch.Tensor:
-    """The weakly supervised ranking loss (Eq. 7), averaged over queries.
-
-    Args:
-        q: (B, E) query descriptors.
-        p: (B, E) the best positive of each query.
-        n: (B, M, E) the negatives of each query.
-        margin: m (0.1 in the paper, on squared distances of unit vectors).
-
-    Returns:
-        mean over queries of Σ_j max(0, m + ‖q − p‖² − ‖q − n_j‖²).
-    """
-    dp = (q - p).square().sum(-1)
-    dn = (q[:, None] - n).square().sum(-1)
-    return F.relu(margin + dp[:, None] - dn).sum(1).mean()
-
-
-def place_masks(positions: np.ndarray, pos_threshold: float, neg_threshold: float
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The weak supervision of Sec. 4 from positions: potential positives, definite negatives, usable queries.
-
-    Args:
-        positions: (N, 2) metres.
-        pos_threshold: images within this distance of a query (itself excluded) are its potential positives.
-        neg_threshold: images farther than this are its negatives.
-
-    Returns:
-        (N, N) bool potential positives, (N, N) bool negatives, and the indices of the queries having both.
-
-    Raises:
-        DataError: fewer than 2 images with a potential positive, or no query with a negative.
-    """
-    n = positions.shape[0]
-    pos = torch.from_numpy(np.asarray(positions, dtype=np.float64))
-    dist = torch.cdist(pos, pos)
-    positives = (dist <= pos_threshold) & ~torch.eye(n, dtype=torch.bool)
-    negatives = dist > neg_threshold
-    with_positive = int(positives.any(1).sum())
-    if with_positive < 2:
-        raise DataError(f"netvlad: only {with_positive} reference image(s) have another within pos_threshold = "
-                        f"{pos_threshold} m; training needs at least 2. Raise descriptor.pos_threshold or use a "
-                        "denser reference pass")
-    anchors = torch.nonzero(positives.any(1) & negatives.any(1)).flatten()
-    if anchors.numel() == 0:
-        raise DataError(f"netvlad: no reference image has a negative farther than neg_threshold = {neg_threshold}"
-                        f" m (the route spans {float(dist.max()):.1f} m); lower descriptor.neg_threshold or use a "
-                        "longer reference pass")
-    return positives, negatives, anchors
-
-
-def prepare_images(batch: torch.Tensor, image_size: int | None) -> torch.Tensor:
-    """Images of a pass → ImageNet-normalised 3-channel input of the trunk.
-
-    Images outside [0, 1] (invariant images are non-negative and unbounded) are min-max scaled per image to
-    [0, 1]; images already in [0, 1] keep their values, so an RGB pass is not stretched. One channel is repeated
-    to three. ``image_size`` resizes the shorter side (antialiased bilinear), keeping the aspect ratio.
-
-    Raises:
-        DataError: for a batch that is not (B, 1|3, H, W) or holds non-finite values.
-    """
-    if batch.ndim != 4 or batch.shape[1] not in (1, 3):
-        raise DataError(f"netvlad takes (B, 1 or 3, H, W) images, got a batch of shape {tuple(batch.shape)}; "
-                        "for a method's multi-channel code use the descriptor 'feature'")
-    x = batch.float()
-    if not torch.isfinite(x).all():
-        raise DataError("netvlad got images with NaN or infinite values")
-    lo = x.amin(dim=(1, 2, 3), keepdim=True)
-    hi = x.amax(dim=(1, 2, 3), keepdim=True)
-    outside = (lo < 0) | (hi > 1)
-    x = torch.where(outside, (x - lo) / (hi - lo).clamp_min(1e-12), x)
-    if x.shape[1] == 1:
-        x = x.expand(-1, 3, -1, -1)
-    if image_size is not None and min(x.shape[-2:]) != image_size:
-        h, w = x.shape[-2:]
-        scale = image_size / min(h, w)
-        size = (max(1, round(h * scale)), max(1, round(w * scale)))
-        x = F.interpolate(x, size=size, mode="bilinear", align_corners=False, antialias=True)
-    mean = torch.tensor(_IMAGENET_MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(_IMAGENET_STD).view(1, 3, 1, 1)
-    return ((x - mean) / std).contiguous()
-
-
-class _Trunk(nn.Module):
-    """A timm feature extractor that returns the one feature map NetVLAD pools."""
-
-    def __init__(self, features: nn.Module, trainable_from: str):
-        super().__init__()
-        self.features = features
-        self.trainable_from = trainable_from  # the first child of the last stage
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.features(x)[-1]
-
-    def last_stage(self) -> list[nn.Module]:
-        children = list(self.features.named_children())
-        start = next(i for i, (name, _) in enumerate(children) if name == self.trainable_from)
-        return [module for _, module in children[start:]]
 
 
 class NetVLADDescriptor(Descriptor):

@@ -1,0 +1,139 @@
+"""One head's training: the MFNet code's schedule (per-epoch learning rate decay, random crops and flips), with a
+held-out share of the train split choosing the epoch whose weights are kept and stopping on ``patience``; the
+precision heads run under, and the forked random state each head is seeded in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import TYPE_CHECKING, Any
+
+import torch
+import torch.nn.functional as F
+
+from domadapt.plugin import DataError, HeadTraining, TaskEnv, registry
+
+from . import metrics as M
+from .inputs import TrainingSet, crop_rescale
+
+if TYPE_CHECKING:
+    from .task import SegmentationTask
+
+
+def head_precision(cfg: SegmentationTask.Config, env: TaskEnv):
+    """The run's mixed precision where ``mixed_precision`` asks for it and the run has one; None: fp32."""
+    if cfg.mixed_precision and getattr(env.precision, "dtype", None) is not None:
+        return env.precision
+    return None
+
+
+def head_seed(env: TaskEnv):
+    """A fork of the random state (CPU, and the run's GPU) within which a head is seeded and trained."""
+    if torch.device(env.device).type == "cuda":
+        index = torch.device(env.device).index
+        return torch.random.fork_rng(devices=[index if index is not None else torch.cuda.current_device()])
+    return torch.random.fork_rng(devices=[])
+
+
+def held_out_count(cfg: SegmentationTask.Config, protocol: str, n: int) -> int:
+    """How many of the ``n`` training images ``val_fraction`` holds out (the last ones)."""
+    if not cfg.val_fraction:
+        return 0
+    held = max(1, round(cfg.val_fraction * n))
+    if n - held < cfg.batch_size:
+        raise DataError(f"protocol {protocol!r}: {n} training images; holding out {held} (task.val_fraction "
+                        f"{cfg.val_fraction}) leaves {n - held}, fewer than task.batch_size {cfg.batch_size}")
+    return held
+
+
+@torch.no_grad()
+def held_out_miou(cfg: SegmentationTask.Config, env: TaskEnv, head: torch.nn.Module, x: torch.Tensor,
+                  y: torch.Tensor, num_classes: int) -> float:
+    """The head's mIoU (percent, the task's convention) on held-out training images ``x`` / ``y``."""
+    device = torch.device(env.device)
+    precision = head_precision(cfg, env)
+    layout = torch.channels_last if precision is not None else torch.contiguous_format
+    autocast = precision.autocast if precision is not None else contextlib.nullcontext
+    head.eval()
+    total = torch.zeros(num_classes, num_classes, dtype=torch.long)
+    for xs, ys in zip(x.split(cfg.encode_batch), y.split(cfg.encode_batch)):
+        with autocast():
+            logits = head(xs.to(device).float().contiguous(memory_format=layout))
+        pred = logits.argmax(1).cpu()
+        for j in range(pred.shape[0]):
+            total += M.confusion_matrix(pred[j], ys[j].long(), num_classes)
+    miou = M.segmentation_scores(total, cfg.convention)["miou"]
+    return 0.0 if miou is None else 100.0 * miou
+
+
+def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str, data: TrainingSet, num_classes: int,
+             seed: int) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Train one head; returns it and what its training recorded (``epochs`` run; with a held-out share the
+    ``curve`` of (epoch, mean training loss, held-out mIoU), ``best_epoch`` and why it ``stopped``)."""
+    device = torch.device(env.device)
+    precision = head_precision(cfg, env)
+    total_n = data.x.shape[0]
+    held = held_out_count(cfg, protocol, total_n)
+    n = total_n - held
+    if n < cfg.batch_size:
+        raise DataError(f"protocol {protocol!r}: {n} training images, fewer than task.batch_size "
+                        f"{cfg.batch_size} (the last partial batch is dropped)")
+    per_epoch = n // cfg.batch_size
+    title = f"{net} head ({protocol})" if cfg.repeats == 1 else f"{net} head ({protocol}, seed {seed})"
+    info: dict[str, Any] = {"epochs": 0, "train_images": n, "held_out_images": held}
+    curve: list[list[float]] = []
+    best, best_epoch, best_state = -math.inf, 0, None
+    # Seeded inside the block, the caller's random state restored after it.
+    with HeadTraining(f"segmentation head ({protocol})", cfg.epochs * per_epoch, device, precision=precision,
+                      progress=env.progress, seed=seed, title=title) as run:
+        layout = run.layout
+        shuffle = torch.Generator().manual_seed(seed)
+        head_cls = registry.load("heads", net)
+        head = head_cls(in_channels=int(data.x.shape[1]), num_classes=num_classes).to(device).float()
+        head = head.to(memory_format=layout)
+        run.optimizer(head.parameters(), cfg.optimizer, cfg.lr, momentum=cfg.momentum,
+                      weight_decay=cfg.weight_decay)
+        for epoch in range(cfg.epochs):
+            run.set_lr(cfg.lr * cfg.lr_decay ** epoch)
+            head.train()
+            order = torch.randperm(n, generator=shuffle)[: per_epoch * cfg.batch_size]
+            loss_sum = torch.zeros((), dtype=torch.float64)
+            for idx in order.split(cfg.batch_size):
+                xs, ys = [], []
+                for i in idx.tolist():
+                    x, y = data.x[i], data.y[i]
+                    x, y = crop_rescale(x, y, cfg.crop_rate, shuffle)
+                    if cfg.flip and torch.rand((), generator=shuffle).item() < 0.5:
+                        x, y = x.flip(-1), y.flip(-1)
+                    xs.append(x)
+                    ys.append(y)
+                x = torch.stack(xs).to(device).float().contiguous(memory_format=layout)
+                y = torch.stack(ys).to(device).long()
+                with run.autocast():
+                    logits = head(x)
+                # Cross entropy over all classes, unlabeled included, as the MFNet code trains.
+                loss = F.cross_entropy(logits.float(), y)
+                run.step(loss, epoch + 1)
+                loss_sum += loss.detach().double().cpu()
+            info["epochs"] = epoch + 1
+            if not held:
+                continue
+            score = held_out_miou(cfg, env, head, data.x[n:], data.y[n:], num_classes)
+            curve.append([epoch + 1, round(float(loss_sum) / per_epoch, 5), round(score, 3)])
+            if score > best:
+                best, best_epoch = score, epoch + 1
+                best_state = {k: v.detach().clone() for k, v in head.state_dict().items()}
+            elif cfg.patience and epoch + 1 - best_epoch >= cfg.patience:
+                break
+    if held:
+        stopped = "patience" if info["epochs"] < cfg.epochs else "budget"
+        info.update(curve=curve, best_epoch=best_epoch, best_held_out_miou=best, stopped=stopped)
+        head.load_state_dict(best_state)
+        why = (f"no gain for {cfg.patience} epochs" if stopped == "patience"
+               else f"the budget of {cfg.epochs} epochs reached"
+               + (", still improving" if cfg.epochs - best_epoch < max(cfg.patience, 1) else ""))
+        env.log(f"{title}: best held-out mIoU {best:.1f} at epoch {best_epoch} of {info['epochs']} "
+                f"({held} held-out images); stopped: {why}")
+    head.eval()  # scored as the held-out criterion chose it (or the last epoch): no test split selects
+    return head, info
