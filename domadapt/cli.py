@@ -124,6 +124,9 @@ def fit(
     force_memory: Annotated[bool, typer.Option("--force-memory", help="Run even when one training step is "
                                                                       "estimated to need more memory than is "
                                                                       "free.")] = False,
+    check: Annotated[bool, typer.Option("--check", help="First run the conformance kit's checks of every plugin "
+                                                        "the recipe names, with its options (tiny runs, "
+                                                        "seconds to minutes); stop at a broken contract.")] = False,
 ):
     """Train the recipe's method, then fit and evaluate its task head; prints the paper-style table."""
     from .api import fit as run_fit
@@ -131,6 +134,13 @@ def fit(
     from .rundir import RunDir
 
     r = load_recipe(recipe, set_ or [])
+    if check and int(os.environ.get("RANK", "0")) == 0:
+        import tempfile
+
+        from .testing.recipe_check import check_recipe_plugins
+
+        with tempfile.TemporaryDirectory(prefix="domadapt-check-") as workdir:
+            check_recipe_plugins(r, workdir, log=_log)
     result = run_fit(r, out, resume=resume, force=force, show_progress=not quiet, console=console,
                      progress_factory=_progress_factory(quiet), log=_log, force_memory=force_memory)
     if int(os.environ.get("RANK", "0")) != 0:
