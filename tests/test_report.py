@@ -142,3 +142,18 @@ def test_the_table_cells_are_the_terminals(run, tmp_path):
     _, rows = result.grid("mdi")
     assert [c[2] for c in cells] == [cell for _, row in rows for cell in row] == ["55.2 ± 9.4", "64.2"]
     assert "Adapted (mdi)" in html
+
+
+def test_an_epochs_last_step_keeps_its_training_and_its_validation_record(tmp_path):
+    from domadapt.report import load_run
+
+    data = tiny_recipe_data()
+    data["train"] = {**data["train"], "val_fraction": 0.25, "log_every": 2}  # 4 steps an epoch: its last logs both
+    run = fit(parse_recipe(data), tmp_path / "val", show_progress=False).run_dir
+    records = load_run(run).records
+    train = [r["step"] for r in records if "G_total" in r]
+    val = [r["step"] for r in records if "val_criterion" in r]
+    steps_per_epoch = val[0]
+    assert val == [steps_per_epoch * (e + 1) for e in range(len(val))] and len(val) == 2
+    assert set(val) <= set(train)  # the training terms at those steps are kept too
+    assert [r["step"] for r in records] == sorted(r["step"] for r in records)

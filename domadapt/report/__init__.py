@@ -48,8 +48,10 @@ class RunData:
 
 
 def _latest_per_step(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    # A resumed run logs again the steps after its last checkpoint: the later record of a step is the one kept.
-    return sorted({rec["step"]: rec for rec in records}.values(), key=lambda rec: rec["step"])
+    """One record per step and kind (training terms, or a validation: an epoch's last step has both): a resumed run
+    logs again the steps after its last checkpoint, and the later record of a step and kind is the one kept."""
+    latest = {(rec["step"], "val_criterion" in rec): rec for rec in records}
+    return [latest[key] for key in sorted(latest)]
 
 
 def load_run(run_dir: str | Path, label: str | None = None) -> RunData:
