@@ -45,8 +45,8 @@ from torch import nn
 
 from ..data.transforms import size_hw
 
-__all__ = ["Context", "TranslationContext", "Method", "Domain", "DOMAINS", "ValueRange", "MODEL_RANGE",
-           "NONNEGATIVE", "UNBOUNDED", "VisualRow", "check_value_range", "input_labels"]
+__all__ = ["Context", "TranslationContext", "net_output", "item_of", "Method", "Domain", "DOMAINS", "ValueRange",
+           "MODEL_RANGE", "NONNEGATIVE", "UNBOUNDED", "VisualRow", "check_value_range", "input_labels"]
 
 Domain = Literal["A", "B"]
 DOMAINS: tuple[str, str] = ("A", "B")
@@ -56,6 +56,28 @@ ValueRange = Union[tuple[float, float], Literal["nonnegative", "unbounded"]]
 MODEL_RANGE: tuple[float, float] = (-1.0, 1.0)
 NONNEGATIVE = "nonnegative"
 UNBOUNDED = "unbounded"
+
+
+def net_output(net: str, batch: str, doc: str) -> functools.cached_property:
+    """A context tensor ``method.<net>(<batch>)``, computed when a loss first reads it: a ``cached_property``
+    whose docstring is ``doc`` (the tensor's description in docs/reference.md)."""
+
+    def compute(ctx: Any) -> torch.Tensor:
+        return getattr(ctx.method, net)(getattr(ctx, batch))
+
+    compute.__doc__ = doc
+    return functools.cached_property(compute)
+
+
+def item_of(name: str, index: int, doc: str) -> functools.cached_property:
+    """A context tensor that is item ``index`` of the context's tuple ``name`` (several tensors computed in one
+    pass, such as both domains through a shared net), as :func:`net_output` describes."""
+
+    def compute(ctx: Any) -> torch.Tensor:
+        return getattr(ctx, name)[index]
+
+    compute.__doc__ = doc
+    return functools.cached_property(compute)
 
 
 def check_value_range(value_range: Any) -> ValueRange | None:

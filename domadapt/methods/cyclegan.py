@@ -9,7 +9,6 @@ the target, the pixel-level adaptation protocol for classification), or ``both``
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -17,42 +16,23 @@ import torch
 
 from ..config import bounded
 from ..nets import CheckpointLevel, set_checkpointing, NLayerDiscriminator, ResnetGenerator, init_weights
-from .base import MODEL_RANGE, Method, TranslationContext, VisualRow, check_gan_image_size, input_labels
+from .base import (MODEL_RANGE, Method, TranslationContext, VisualRow, check_gan_image_size, input_labels,
+                   net_output)
 
 
 @dataclass(eq=False)
 class CycleGANContext(TranslationContext):
     """Tensors of one CycleGAN step. ``x_ab = G_AB(x_a)``, ``x_aba = G_BA(x_ab)``, ``x_aa = G_BA(x_a)``."""
 
-    @functools.cached_property
-    def x_ab(self) -> torch.Tensor:
-        """``G_AB(x_a)``: the first batch translated into domain B."""
-        return self.method.G_AB(self.x_a)
-
-    @functools.cached_property
-    def x_ba(self) -> torch.Tensor:
-        """``G_BA(x_b)``: the second batch translated into domain A."""
-        return self.method.G_BA(self.x_b)
-
-    @functools.cached_property
-    def x_aba(self) -> torch.Tensor:
-        """``G_BA(x_ab)``: the first batch translated into B and back into A (the cycle)."""
-        return self.method.G_BA(self.x_ab)
-
-    @functools.cached_property
-    def x_bab(self) -> torch.Tensor:
-        """``G_AB(x_ba)``: the second batch translated into A and back into B (the cycle)."""
-        return self.method.G_AB(self.x_ba)
-
-    @functools.cached_property
-    def x_aa(self) -> torch.Tensor:
-        """``G_BA(x_a)``: the first batch through the generator into its own domain A (identity mapping)."""
-        return self.method.G_BA(self.x_a)
-
-    @functools.cached_property
-    def x_bb(self) -> torch.Tensor:
-        """``G_AB(x_b)``: the second batch through the generator into its own domain B."""
-        return self.method.G_AB(self.x_b)
+    x_ab = net_output("G_AB", "x_a", "``G_AB(x_a)``: the first batch translated into domain B.")
+    x_ba = net_output("G_BA", "x_b", "``G_BA(x_b)``: the second batch translated into domain A.")
+    x_aba = net_output("G_BA", "x_ab",
+                       "``G_BA(x_ab)``: the first batch translated into B and back into A (the cycle).")
+    x_bab = net_output("G_AB", "x_ba",
+                       "``G_AB(x_ba)``: the second batch translated into A and back into B (the cycle).")
+    x_aa = net_output("G_BA", "x_a",
+                      "``G_BA(x_a)``: the first batch through the generator into its own domain A (identity mapping).")
+    x_bb = net_output("G_AB", "x_b", "``G_AB(x_b)``: the second batch through the generator into its own domain B.")
 
 
 class CycleGANMethod(Method):

@@ -34,7 +34,7 @@ from ..config import bounded
 from ..data.transforms import size_hw
 from ..nets.fdn import (AppearanceCompatibilityDiscriminator, AppearanceEncoder, FDNDecoder, LNAffine,
                         PairDiscriminator, PlaceDomainDiscriminator, PlaceEncoder)
-from .base import MODEL_RANGE, UNBOUNDED, Context, Method, VisualRow, input_labels
+from .base import MODEL_RANGE, UNBOUNDED, Context, Method, VisualRow, input_labels, item_of
 
 
 @dataclass(eq=False)
@@ -50,25 +50,13 @@ class FDNContext(Context):
         place, appearance = self.method.encode_codes(torch.cat([self.x_a, self.x_b]))
         return place[:n], place[n:], appearance[:n], appearance[n:]
 
-    @functools.cached_property
-    def p_a(self) -> torch.Tensor:
-        """``enc_place(x_a)``: the place code of the first batch (what is there; the retrieval descriptor)."""
-        return self._codes[0]
+    p_a = item_of("_codes", 0, "``enc_place(x_a)``: the place code of the first batch (what is there; the retrieval "
+                               "descriptor).")
+    p_b = item_of("_codes", 1, "``enc_place(x_b)``: the place code of the second batch.")
 
-    @functools.cached_property
-    def p_b(self) -> torch.Tensor:
-        """``enc_place(x_b)``: the place code of the second batch."""
-        return self._codes[1]
-
-    @functools.cached_property
-    def a_a(self) -> torch.Tensor:
-        """``enc_app(x_a)``: the appearance code of the first batch (``appearance_dim`` values per image)."""
-        return self._codes[2]
-
-    @functools.cached_property
-    def a_b(self) -> torch.Tensor:
-        """``enc_app(x_b)``: the appearance code of the second batch."""
-        return self._codes[3]
+    a_a = item_of("_codes", 2, "``enc_app(x_a)``: the appearance code of the first batch (``appearance_dim`` values "
+                               "per image).")
+    a_b = item_of("_codes", 3, "``enc_app(x_b)``: the appearance code of the second batch.")
 
     @functools.cached_property
     def _rec(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -76,15 +64,8 @@ class FDNContext(Context):
         rec = self.method.decode(torch.cat([self.p_a, self.p_b]), torch.cat([self.a_a, self.a_b]))
         return rec[:n], rec[n:]
 
-    @functools.cached_property
-    def rec_a(self) -> torch.Tensor:
-        """``dec(p_a, a_a)``: the first batch reconstructed from its own codes."""
-        return self._rec[0]
-
-    @functools.cached_property
-    def rec_b(self) -> torch.Tensor:
-        """``dec(p_b, a_b)``: the second batch reconstructed from its own codes."""
-        return self._rec[1]
+    rec_a = item_of("_rec", 0, "``dec(p_a, a_a)``: the first batch reconstructed from its own codes.")
+    rec_b = item_of("_rec", 1, "``dec(p_b, a_b)``: the second batch reconstructed from its own codes.")
 
     @functools.cached_property
     def swap_ab(self) -> torch.Tensor:

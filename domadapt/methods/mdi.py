@@ -24,7 +24,7 @@ from ..config import bounded
 from ..nets import (CheckpointLevel, InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights,
                     keep_grad_channels_last, set_checkpointing)
 from .base import (MODEL_RANGE, NONNEGATIVE, Method, TranslationContext, VisualRow, check_gan_image_size,
-                   input_labels)
+                   input_labels, item_of, net_output)
 
 
 @dataclass(eq=False)
@@ -51,75 +51,37 @@ class MDIContext(TranslationContext):
     def _fake(self) -> tuple[torch.Tensor, ...]:
         return self._invariant_pair(self.x_ab, self.x_ba)
 
-    @functools.cached_property
-    def y_a(self) -> torch.Tensor:
-        """``M(x_a)``: the invariant image of the first batch (``invariant_channels`` non-negative maps, full size)."""
-        return self._real[0]
+    y_a = item_of("_real", 0, "``M(x_a)``: the invariant image of the first batch (``invariant_channels`` "
+                              "non-negative maps, full size).")
 
-    @functools.cached_property
-    def y_b(self) -> torch.Tensor:
-        """``M(x_b)``: the invariant image of the second batch."""
-        return self._real[1]
+    y_b = item_of("_real", 1, "``M(x_b)``: the invariant image of the second batch.")
 
-    @functools.cached_property
-    def f_a(self) -> torch.Tensor:
-        """The halfway feature of ``x_a`` (the output of ``M_L``), which the diversity triplet compares (Eq. 5)."""
-        return self._real[2]
+    f_a = item_of("_real", 2, "The halfway feature of ``x_a`` (the output of ``M_L``), which the diversity triplet "
+                              "compares (Eq. 5).")
 
-    @functools.cached_property
-    def f_b(self) -> torch.Tensor:
-        """The halfway feature of ``x_b`` (the output of ``M_L``)."""
-        return self._real[3]
+    f_b = item_of("_real", 3, "The halfway feature of ``x_b`` (the output of ``M_L``).")
 
-    @functools.cached_property
-    def x_ab(self) -> torch.Tensor:
-        """``G_B(y_a)``: the first batch translated into domain B."""
-        return self.method.G_B(self.y_a)
+    x_ab = net_output("G_B", "y_a", "``G_B(y_a)``: the first batch translated into domain B.")
 
-    @functools.cached_property
-    def x_ba(self) -> torch.Tensor:
-        """``G_A(y_b)``: the second batch translated into domain A."""
-        return self.method.G_A(self.y_b)
+    x_ba = net_output("G_A", "y_b", "``G_A(y_b)``: the second batch translated into domain A.")
 
-    @functools.cached_property
-    def y_ab(self) -> torch.Tensor:
-        """``M(x_ab)``: the invariant image of the first batch's translation into B."""
-        return self._fake[0]
+    y_ab = item_of("_fake", 0, "``M(x_ab)``: the invariant image of the first batch's translation into B.")
 
-    @functools.cached_property
-    def y_ba(self) -> torch.Tensor:
-        """``M(x_ba)``: the invariant image of the second batch's translation into A."""
-        return self._fake[1]
+    y_ba = item_of("_fake", 1, "``M(x_ba)``: the invariant image of the second batch's translation into A.")
 
-    @functools.cached_property
-    def f_ab(self) -> torch.Tensor:
-        """The halfway feature of ``x_ab``."""
-        return self._fake[2]
+    f_ab = item_of("_fake", 2, "The halfway feature of ``x_ab``.")
+    f_ba = item_of("_fake", 3, "The halfway feature of ``x_ba``.")
+    x_aba = net_output("G_A", "y_ab", "``G_A(y_ab)``: the first batch translated into B and back into A (the cycle, "
+                                      "Eq. 2).")
 
-    @functools.cached_property
-    def f_ba(self) -> torch.Tensor:
-        """The halfway feature of ``x_ba``."""
-        return self._fake[3]
+    x_bab = net_output("G_B", "y_ba", "``G_B(y_ba)``: the second batch translated into A and back into B (the cycle, "
+                                      "Eq. 2).")
 
-    @functools.cached_property
-    def x_aba(self) -> torch.Tensor:
-        """``G_A(y_ab)``: the first batch translated into B and back into A (the cycle, Eq. 2)."""
-        return self.method.G_A(self.y_ab)
+    x_aa = net_output("G_A", "y_a", "``G_A(y_a)``: the first batch regenerated in its own domain from its invariant "
+                                    "image (identity mapping).")
 
-    @functools.cached_property
-    def x_bab(self) -> torch.Tensor:
-        """``G_B(y_ba)``: the second batch translated into A and back into B (the cycle, Eq. 2)."""
-        return self.method.G_B(self.y_ba)
-
-    @functools.cached_property
-    def x_aa(self) -> torch.Tensor:
-        """``G_A(y_a)``: the first batch regenerated in its own domain from its invariant image (identity mapping)."""
-        return self.method.G_A(self.y_a)
-
-    @functools.cached_property
-    def x_bb(self) -> torch.Tensor:
-        """``G_B(y_b)``: the second batch regenerated in its own domain from its invariant image."""
-        return self.method.G_B(self.y_b)
+    x_bb = net_output("G_B", "y_b", "``G_B(y_b)``: the second batch regenerated in its own domain from its invariant "
+                                    "image.")
 
 
 class MDIMethod(Method):
