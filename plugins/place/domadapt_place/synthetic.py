@@ -76,7 +76,6 @@ CONDITION_VERSION = 1
 STREET_VERSION = 1
 # The options only ``version: v2`` reads (a v1 route's parameters leave them out).
 _V2_OPTIONS = ("design_pool", "query_lane", "query_height", "query_yaw", "thermal_scale", "agc_lag")
-_PASS_MODALITY = {"database": "rgb", "queries": "thermal"}
 
 
 def thermal_depth() -> DepthNorm:
