@@ -30,7 +30,7 @@ import torch.nn.functional as F
 
 from domadapt_segmentation.data import CLASS_NAMES
 from domadapt_segmentation.nets import ConvBNAct, MFNet, SegNet
-from domadapt_segmentation.synthetic import SyntheticDrivingSource
+from domadapt_segmentation.synthetic import SyntheticDrivingDataset
 
 
 def build(net: str, activation: str) -> nn.Module:
@@ -68,10 +68,10 @@ def main() -> None:
     print(f"cpu: {cpu_summary()}", flush=True)  # every figure below was measured on it
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    config = SyntheticDrivingSource.Config(modality=a.modality, size=list(a.size))
+    config = SyntheticDrivingDataset.Config(modality=a.modality, size=list(a.size))
     if a.version:
         config.version = a.version
-    scenes = SyntheticDrivingSource(config).load("train")
+    scenes = SyntheticDrivingDataset(config).load("train")
     x = torch.stack([scenes[i][0] for i in range(a.images)])
     y = torch.stack([scenes[i][1] for i in range(a.images)])
     if x.shape[1] == 1:

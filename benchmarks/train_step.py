@@ -142,7 +142,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
               "channels": c, "flip": False},
         train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
                "channels_last": fast})
-    recipe = parse_recipe(data, source="benchmarks/train_step.py")
+    recipe = parse_recipe(data, origin="benchmarks/train_step.py")
     precision = resolve_precision(recipe.train.precision, device)
     fmt = torch.channels_last if fast else torch.contiguous_format
     method = build_method(recipe).to(device).to(memory_format=fmt)

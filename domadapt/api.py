@@ -173,7 +173,7 @@ def eval_recipe(run_dir: str | Path, task: str | None = None, overrides: list[st
         if key.split(".", 1)[0] not in EVAL_OVERRIDABLE:
             raise RecipeError(f"eval can change only task.* and data.* (the checkpoint fixes the method, the "
                               f"losses and the training); got {item!r}", key, "--set")
-    return parse_recipe(apply_overrides(data, overrides or []), source=f"{path} with --set")
+    return parse_recipe(apply_overrides(data, overrides or []), origin=f"{path} with --set")
 
 
 def evaluate(run_dir: str | Path, task: str | None = None, device: str = "auto", progress_factory: Any = None,

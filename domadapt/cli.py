@@ -10,6 +10,7 @@ import functools
 import os
 import sys
 import traceback
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -18,7 +19,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from .errors import DomadaptError, Interrupted
+from .errors import DomadaptDeprecationWarning, DomadaptError, Interrupted
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="Learn domain-invariant image representations from unpaired data and evaluate task heads "
@@ -53,13 +54,28 @@ def _print_table(table) -> None:
         table.title = title
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """A renamed name used under its old one is one line on stderr (``deprecated: ...``); other warnings as usual."""
+    if issubclass(category, DomadaptDeprecationWarning):
+        err_console.print(f"deprecated: {message}", markup=False, highlight=False, soft_wrap=True)
+    else:
+        _PLAIN_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
+_PLAIN_SHOWWARNING = warnings.showwarning
+
+
 def _friendly(fn):
-    """Turn domadapt errors into one line on stderr and exit code 1 (2 for unexpected errors)."""
+    """Turn domadapt errors into one line on stderr and exit code 1 (2 for unexpected errors); deprecation
+    warnings into one line each."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.simplefilter("default", DomadaptDeprecationWarning)
+                warnings.showwarning = _show_warning
+                return fn(*args, **kwargs)
         except Interrupted as exc:  # stopped by a signal after writing its checkpoint
             err_console.print(f"interrupted: {exc}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(128 + exc.signum) from None
@@ -335,32 +351,50 @@ def recipes_check(
         console.print(dump_recipe(r), highlight=False, markup=False)
 
 
-@recipes_app.command("reference")
-@_friendly
-def recipes_reference(
-    out: Annotated[Optional[Path], typer.Option(help="Write the Markdown here (docs/reference.md) instead of "
-                                                     "printing it.", dir_okay=False)] = None,
-    distribution: Annotated[Optional[str], typer.Option(help="Instead, the reference of the plugins this installed "
-                                                             "distribution declares (a plugin package's own "
-                                                             "options tables).")] = None,
-):
-    """Print (or write) the recipe reference: every section, key, type, default, bound and description of a
-    recipe and of each plugin's options, generated from the schema; with --distribution, the options tables of the
-    plugins that one installed distribution declares."""
-    from .reference import (render_distribution_reference, render_reference, write_distribution_reference,
-                            write_reference)
+def _write_catalog(out: Optional[Path], distribution: Optional[str]) -> None:
+    from .catalog import render_catalog, render_distribution_catalog, write_catalog, write_distribution_catalog
 
     if distribution is not None:
         if out is None:
-            sys.stdout.write(render_distribution_reference(distribution))
+            sys.stdout.write(render_distribution_catalog(distribution))
             return
-        written = write_distribution_reference(distribution, out)
+        written = write_distribution_catalog(distribution, out)
         console.print(f"written {written}", highlight=False, markup=False, soft_wrap=True)
         return
     if out is None:
-        sys.stdout.write(render_reference())
+        sys.stdout.write(render_catalog())
         return
-    console.print(f"written {write_reference(out)}", highlight=False, markup=False, soft_wrap=True)
+    console.print(f"written {write_catalog(out)}", highlight=False, markup=False, soft_wrap=True)
+
+
+_CATALOG_OUT = typer.Option(help="Write the Markdown here (docs/catalog.md) instead of printing it.", dir_okay=False)
+_CATALOG_DISTRIBUTION = typer.Option(help="Instead, the catalog of the plugins this installed distribution declares "
+                                          "(a plugin package's own options tables).")
+
+
+@recipes_app.command("catalog")
+@_friendly
+def recipes_catalog(
+    out: Annotated[Optional[Path], _CATALOG_OUT] = None,
+    distribution: Annotated[Optional[str], _CATALOG_DISTRIBUTION] = None,
+):
+    """Print (or write) the catalog of recipes and plugins: every section, key, type, default, bound and
+    description of a recipe and of each plugin's options, generated from the schema; with --distribution, the
+    options tables of the plugins that one installed distribution declares."""
+    _write_catalog(out, distribution)
+
+
+@recipes_app.command("reference", hidden=True)
+@_friendly
+def recipes_reference(
+    out: Annotated[Optional[Path], _CATALOG_OUT] = None,
+    distribution: Annotated[Optional[str], _CATALOG_DISTRIBUTION] = None,
+):
+    """The former name of ``recipes catalog``."""
+    from .errors import deprecated
+
+    deprecated("`domadapt recipes reference` is now `domadapt recipes catalog`")
+    _write_catalog(out, distribution)
 
 
 def main() -> None:

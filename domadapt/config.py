@@ -23,7 +23,7 @@ from typing import Any, Literal, Union
 
 from .errors import RecipeError
 
-__all__ = ["bounded", "build", "convert", "to_dict", "show", "key_path", "check_plain_data", "MAX_DEPTH",
+__all__ = ["bounded", "build", "convert", "to_dict", "show", "join_key", "check_plain_data", "MAX_DEPTH",
            "MAX_VALUES"]
 
 # Plain recipe data is small: a recipe nested deeper than this, or holding more values than this once YAML aliases
@@ -64,30 +64,30 @@ def show(value: Any) -> str:
         return f"<{type(value).__name__}>"
 
 
-def key_path(path: str, key: Any) -> str:
-    """The dotted key path of ``key`` inside ``path``; a key that is not a short printable string is shown as its
-    repr, so a path is always one readable line."""
+def join_key(prefix: str, key: Any) -> str:
+    """The dotted key path of ``key`` inside the key path ``prefix``; a key that is not a short printable string is
+    shown as its repr, so a key path is always one readable line."""
     name = key if isinstance(key, str) else str(key) if isinstance(key, (int, float, type(None))) else None
     if name is None or not name or len(name) > 80 or not name.isprintable() or name != name.strip():
         name = show(key)
-    return f"{path}.{name}" if path else name
+    return f"{prefix}.{name}" if prefix else name
 
 
-def check_plain_data(data: Any, path: str = "", source: str | None = None) -> None:
+def check_plain_data(data: Any, key_path: str = "", origin: str | None = None) -> None:
     """Refuse plain data nested deeper than :data:`MAX_DEPTH` or holding more than :data:`MAX_VALUES` values with
     every shared (aliased) value counted each time it appears; walks at most that many values.
 
     Raises:
         RecipeError: naming the key path where the limit was passed.
     """
-    stack = [(data, path, 0)]
+    stack = [(data, key_path, 0)]
     count = 0
     while stack:
         value, where, depth = stack.pop()
         count += 1
         if count > MAX_VALUES:
             raise RecipeError(f"more than {MAX_VALUES} values once YAML aliases are expanded; a recipe is much "
-                              f"smaller (an alias that refers to itself, or an alias bomb?)", where, source)
+                              f"smaller (an alias that refers to itself, or an alias bomb?)", where, origin)
         if isinstance(value, dict):
             items = list(value.items())
         elif isinstance(value, (list, tuple, set, frozenset)):
@@ -96,10 +96,10 @@ def check_plain_data(data: Any, path: str = "", source: str | None = None) -> No
             continue
         if depth >= MAX_DEPTH:
             raise RecipeError(f"nested more than {MAX_DEPTH} levels deep (or an alias that refers to itself)",
-                              where, source)
+                              where, origin)
         for key, child in items:
             if isinstance(value, dict):
-                sub = key_path(where, key)
+                sub = join_key(where, key)
             else:
                 sub = f"{where}{key}"
             stack.append((child, sub, depth + 1))
@@ -115,27 +115,27 @@ def bounded(default: Any = dataclasses.MISSING, *, min: float | None = None, max
 
 
 def _type_name(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
+    form = typing.get_origin(tp)
+    if form is Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    if origin in (Union, types.UnionType):
+    if form in (Union, types.UnionType):
         return " or ".join(_type_name(a) for a in typing.get_args(tp))
     if tp is type(None):
         return "null"
     if dataclasses.is_dataclass(tp):
         return "a mapping"
-    if origin is list:
+    if form is list:
         return f"a list of {_type_name(typing.get_args(tp)[0])}" if typing.get_args(tp) else "a list"
-    if origin is dict:
+    if form is dict:
         return "a mapping"
     return getattr(tp, "__name__", str(tp))
 
 
-def _convert(value: Any, tp: Any, path: str, source: str | None) -> Any:
-    origin = typing.get_origin(tp)
+def _convert(value: Any, tp: Any, key_path: str, origin: str | None) -> Any:
+    form = typing.get_origin(tp)
     if tp is Any:
         return value
-    if origin in (Union, types.UnionType):
+    if form in (Union, types.UnionType):
         args = typing.get_args(tp)
         if value is None and type(None) in args:
             return None
@@ -143,40 +143,40 @@ def _convert(value: Any, tp: Any, path: str, source: str | None) -> Any:
             if arg is type(None):
                 continue
             try:
-                return _convert(value, arg, path, source)
+                return _convert(value, arg, key_path, origin)
             except RecipeError:
                 pass
-        raise RecipeError(f"expected {_type_name(tp)}, got {show(value)}", path, source)
-    if origin is Literal:
+        raise RecipeError(f"expected {_type_name(tp)}, got {show(value)}", key_path, origin)
+    if form is Literal:
         allowed = typing.get_args(tp)
         # Compared with their types: `true` is not the 1 of Literal[1, 2], nor 1.0 the 1.
         if not any(type(value) is type(a) and value == a for a in allowed):
             raise RecipeError(f"{show(value)} is not accepted; expected one of "
-                              + ", ".join(repr(a) for a in allowed), path, source)
+                              + ", ".join(repr(a) for a in allowed), key_path, origin)
         return value
     if dataclasses.is_dataclass(tp):
-        return build(tp, value, path, source)
-    if origin is list:
+        return build(tp, value, key_path, origin)
+    if form is list:
         if not isinstance(value, list):
-            raise RecipeError(f"expected {_type_name(tp)}, got {show(value)}", path, source)
+            raise RecipeError(f"expected {_type_name(tp)}, got {show(value)}", key_path, origin)
         (item_tp,) = typing.get_args(tp) or (Any,)
-        return [_convert(v, item_tp, f"{path}[{i}]", source) for i, v in enumerate(value)]
-    if origin is dict:
+        return [_convert(v, item_tp, f"{key_path}[{i}]", origin) for i, v in enumerate(value)]
+    if form is dict:
         if not isinstance(value, dict):
-            raise RecipeError(f"expected a mapping, got {show(value)}", path, source)
+            raise RecipeError(f"expected a mapping, got {show(value)}", key_path, origin)
         args = typing.get_args(tp)
         val_tp = args[1] if len(args) == 2 else Any
-        return {str(k): _convert(v, val_tp, key_path(path, k), source) for k, v in value.items()}
+        return {str(k): _convert(v, val_tp, join_key(key_path, k), origin) for k, v in value.items()}
     if tp is bool:
         if not isinstance(value, bool):
-            raise RecipeError(f"expected true or false, got {show(value)}", path, source)
+            raise RecipeError(f"expected true or false, got {show(value)}", key_path, origin)
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise RecipeError(f"expected an integer, got {show(value)}", path, source)
+            raise RecipeError(f"expected an integer, got {show(value)}", key_path, origin)
         if not _INT_MIN <= value <= _INT_MAX:  # every count, size and seed ends in torch or numpy as an int64
             raise RecipeError(f"{show(value)} is out of range; an integer must lie within -2**63 and 2**63 - 1",
-                              path, source)
+                              key_path, origin)
         return value
     if tp is float:
         number = value
@@ -189,56 +189,56 @@ def _convert(value: Any, tp: Any, path: str, source: str | None) -> Any:
                 except ValueError:
                     pass
             if number is None:
-                raise RecipeError(f"expected a number, got {show(value)}", path, source)
+                raise RecipeError(f"expected a number, got {show(value)}", key_path, origin)
         try:
             number = float(number)
         except OverflowError:
-            raise RecipeError(f"{show(value)} is too large a number", path, source) from None
+            raise RecipeError(f"{show(value)} is too large a number", key_path, origin) from None
         if not math.isfinite(number):
-            raise RecipeError(f"{show(value)} is not a finite number", path, source)
+            raise RecipeError(f"{show(value)} is not a finite number", key_path, origin)
         return number
     if tp is str:
         if not isinstance(value, str):
-            raise RecipeError(f"expected a string, got {show(value)}", path, source)
+            raise RecipeError(f"expected a string, got {show(value)}", key_path, origin)
         return value
-    raise TypeError(f"unsupported config type {tp!r} at {path}")  # a programming error, not user input
+    raise TypeError(f"unsupported config type {tp!r} at {key_path}")  # a programming error, not user input
 
 
-def convert(value: Any, tp: Any, path: str, source: str | None = None) -> Any:
+def convert(value: Any, tp: Any, key_path: str, origin: str | None = None) -> Any:
     """Convert one plain value to the type ``tp`` (as a config field of that type would).
 
     Raises:
-        RecipeError: naming ``path`` when the value does not fit.
+        RecipeError: naming ``key_path`` when the value does not fit.
     """
-    value = _convert(value, tp, path, source)
-    _check_bounds(value, {}, path, source)
+    value = _convert(value, tp, key_path, origin)
+    _check_bounds(value, {}, key_path, origin)
     return value
 
 
-def _check_bounds(value: Any, meta: typing.Mapping[str, Any], path: str, source: str | None) -> None:
+def _check_bounds(value: Any, meta: typing.Mapping[str, Any], key_path: str, origin: str | None) -> None:
     if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
         return
     # An int is compared exactly (a huge one is no float); a float must be finite.
     if isinstance(value, float) and not math.isfinite(value):
-        raise RecipeError(f"{show(value)} is not a finite number", path, source)
+        raise RecipeError(f"{show(value)} is not a finite number", key_path, origin)
     lo, hi = meta.get("min"), meta.get("max")
     if lo is not None:
         if meta.get("min_exclusive") and not value > lo:
-            raise RecipeError(f"{show(value)} is out of range; must be greater than {lo}", path, source)
+            raise RecipeError(f"{show(value)} is out of range; must be greater than {lo}", key_path, origin)
         if not meta.get("min_exclusive") and not value >= lo:
-            raise RecipeError(f"{show(value)} is out of range; must be at least {lo}", path, source)
+            raise RecipeError(f"{show(value)} is out of range; must be at least {lo}", key_path, origin)
     if hi is not None and not value <= hi:
-        raise RecipeError(f"{show(value)} is out of range; must be at most {hi}", path, source)
+        raise RecipeError(f"{show(value)} is out of range; must be at most {hi}", key_path, origin)
 
 
-def build(cls: type, data: Any, path: str = "", source: str | None = None) -> Any:
+def build(cls: type, data: Any, key_path: str = "", origin: str | None = None) -> Any:
     """Build the dataclass ``cls`` from a plain mapping.
 
     Args:
         cls: the config dataclass.
         data: a mapping (or ``None`` for all defaults).
-        path: the key path of ``data`` inside the whole recipe, used in error messages.
-        source: where the data came from (recipe file), used in error messages.
+        key_path: the key path of ``data`` inside the whole recipe, used in error messages.
+        origin: where the data came from (recipe file), used in error messages.
 
     Raises:
         RecipeError: on an unknown key, a missing required key, a wrong type or an out-of-range value.
@@ -246,23 +246,23 @@ def build(cls: type, data: Any, path: str = "", source: str | None = None) -> An
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise RecipeError(f"expected a mapping, got {show(data)}", path, source)
+        raise RecipeError(f"expected a mapping, got {show(data)}", key_path, origin)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if not isinstance(k, str) or k not in fields]
     if unknown:
         key = unknown[0]
         raise RecipeError(f"unknown key {show(key)}; accepted keys: {', '.join(sorted(fields))}",
-                          key_path(path, key), source)
+                          join_key(key_path, key), origin)
     kwargs = {}
     for name, f in fields.items():
-        sub = key_path(path, name)
+        sub = join_key(key_path, name)
         if name in data:
-            value = _convert(data[name], hints[name], sub, source)
-            _check_bounds(value, f.metadata, sub, source)
+            value = _convert(data[name], hints[name], sub, origin)
+            _check_bounds(value, f.metadata, sub, origin)
             kwargs[name] = value
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise RecipeError("missing required key", sub, source)
+            raise RecipeError("missing required key", sub, origin)
     obj = cls(**kwargs)
     check = getattr(obj, "check", None)
     if callable(check):
@@ -270,11 +270,11 @@ def build(cls: type, data: Any, path: str = "", source: str | None = None) -> An
         try:
             check()
         except ValueError as exc:
-            raise RecipeError(" ".join(str(exc).split()), path, source) from None
+            raise RecipeError(" ".join(str(exc).split()), key_path, origin) from None
         except RecipeError as exc:  # a check that builds a nested config names its key path, not the file
-            if exc.source is not None or source is None:
+            if exc.origin is not None or origin is None:
                 raise
-            raise RecipeError(exc.message, exc.path or path, source) from None
+            raise RecipeError(exc.message, exc.key_path or key_path, origin) from None
     return obj
 
 

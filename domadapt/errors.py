@@ -6,6 +6,36 @@ non-zero exit code; library users can catch the narrower classes.
 
 from __future__ import annotations
 
+import warnings
+
+
+class DomadaptDeprecationWarning(FutureWarning):
+    """A renamed option, plugin, hook or attribute was used under its old name: it still works, and the message
+    says the new name. The CLI prints it as one line (``deprecated: ...``)."""
+
+
+def deprecated(message: str, stacklevel: int = 3) -> None:
+    """Warns with :class:`DomadaptDeprecationWarning` (shown once per place in the code that triggers it)."""
+    warnings.warn(message, DomadaptDeprecationWarning, stacklevel=stacklevel)
+
+
+def renamed_attribute(module: str, namespace: dict, renamed: dict[str, str], name: str):
+    """For a module's ``__getattr__``: the object now called ``renamed[name]``, with a deprecation message; any
+    other missing name is an ``AttributeError`` as usual."""
+    if name in renamed:
+        deprecated(f"{module}.{name} is now {module}.{renamed[name]}")
+        return namespace[renamed[name]]
+    raise AttributeError(f"module {module!r} has no attribute {name!r}")
+
+
+def adopt_renamed_hooks(cls: type, renamed: dict[str, str]) -> None:
+    """For a plugin class that still defines a hook under its old name (``renamed``: old -> new), warns and makes
+    it the hook under the new name; a class that defines the new name is left alone. For ``__init_subclass__``."""
+    for old, new in renamed.items():
+        if old in vars(cls) and new not in vars(cls):
+            deprecated(f"{cls.__module__}.{cls.__qualname__}: the hook {old} is now {new}", stacklevel=4)
+            setattr(cls, new, vars(cls)[old])
+
 
 class DomadaptError(Exception):
     """Base class of every error domadapt raises on purpose."""
@@ -15,22 +45,34 @@ class RecipeError(DomadaptError):
     """A recipe is malformed: unknown key, wrong type, bad value, or an impossible pairing.
 
     Attributes:
-        path: the dotted key path of the offending value (``"train.epochs"``), or ``""`` for the whole recipe.
-        source: where the recipe came from (a file path or ``"--set"``), when known.
+        key_path: the dotted key path of the offending value (``"train.epochs"``), or ``""`` for the whole recipe.
+        origin: where the recipe came from (a file path or ``"--set"``), when known.
     """
 
-    def __init__(self, message: str, path: str = "", source: str | None = None):
-        self.path = path
-        self.source = source
+    def __init__(self, message: str, key_path: str = "", origin: str | None = None):
+        self.key_path = key_path
+        self.origin = origin
         self.message = message
         where = ""
-        if source and path:
-            where = f"{source}: {path}: "
-        elif source:
-            where = f"{source}: "
-        elif path:
-            where = f"{path}: "
+        if origin and key_path:
+            where = f"{origin}: {key_path}: "
+        elif origin:
+            where = f"{origin}: "
+        elif key_path:
+            where = f"{key_path}: "
         super().__init__(f"{where}{message}")
+
+    @property
+    def path(self) -> str:
+        """Deprecated name of :attr:`key_path`."""
+        deprecated("RecipeError.path is now RecipeError.key_path")
+        return self.key_path
+
+    @property
+    def source(self) -> str | None:
+        """Deprecated name of :attr:`origin`."""
+        deprecated("RecipeError.source is now RecipeError.origin")
+        return self.origin
 
 
 class DataError(DomadaptError):

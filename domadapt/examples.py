@@ -1,5 +1,5 @@
 """Plain data of tiny recipes, for the examples that plugins give the conformance kit (``conformance_example``)
-and for tests. ``synthetic_shapes`` is the kit's own data source (:mod:`domadapt.testing`)."""
+and for tests. ``synthetic_shapes`` is the kit's own dataset (:mod:`domadapt.testing`)."""
 
 from __future__ import annotations
 

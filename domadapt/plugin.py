@@ -1,6 +1,6 @@
 """Everything a plugin package needs from domadapt, in one module: the public surface for third parties.
 
-A plugin distribution (a method, a constraint loss, a data source, a transform, a task) imports from here, not from
+A plugin distribution (a method, a constraint loss, a dataset, a transform, a task) imports from here, not from
 domadapt's inner modules, which may move between versions::
 
     from domadapt.plugin import ConstraintLoss, bounded
@@ -19,11 +19,12 @@ from __future__ import annotations
 from . import registry
 from .config import bounded, build, show
 from .data.augmentations import Transform
-from .data.base import SPLITS, DataSource, TensorImages, check_split
+from .data.base import SPLITS, DomainDataset, TensorImages, check_split
 from .data.image_folder import IMAGE_EXTENSIONS, list_images
 from .data.imageio import READ_ERRORS, DepthNorm, ImageHeader, image_header, read_image
 from .data.transforms import from_model_range, resize, resize_target
-from .errors import CheckpointError, DataError, DomadaptError, PluginError, RecipeError, RunDirError, TrainingError
+from .errors import (CheckpointError, DataError, DomadaptDeprecationWarning, DomadaptError, PluginError, RecipeError,
+                     RunDirError, TrainingError, deprecated, renamed_attribute)
 from .examples import tiny_recipe_data
 from .hardware import Capability, cpu_info, cpu_summary, fused_conv, fused_conv_op, native_bf16, skip_unusable_triton
 from .head_training import HeadTraining
@@ -39,7 +40,7 @@ from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSectio
 
 __all__ = [
     # extension points
-    "ConstraintLoss", "DataSource", "Method", "Context", "TranslationContext", "Task", "TaskEnv", "TaskResult",
+    "ConstraintLoss", "DomainDataset", "Method", "Context", "TranslationContext", "Task", "TaskEnv", "TaskResult",
     "Transform",
     # what they use: options, data and images
     "bounded", "build", "show", "TensorImages", "SPLITS", "check_split", "read_image", "image_header", "ImageHeader",
@@ -56,4 +57,11 @@ __all__ = [
     "registry", "create", "temporary", "PluginGroup", "tiny_recipe_data",
     # errors
     "DomadaptError", "RecipeError", "DataError", "PluginError", "CheckpointError", "TrainingError", "RunDirError",
+    "DomadaptDeprecationWarning", "deprecated",
 ]
+
+_RENAMED = {"DataSource": "DomainDataset"}  # old name -> new name; the old one still imports, with a message
+
+
+def __getattr__(name: str):
+    return renamed_attribute(__name__, globals(), _RENAMED, name)

@@ -153,7 +153,7 @@ class RunDir:
 
         if not self.is_run():
             raise RunDirError(f"{self.path} is not a run directory (no {RECIPE})")
-        return parse_recipe(read_recipe_file(self.recipe_file), source=str(self.recipe_file))
+        return parse_recipe(read_recipe_file(self.recipe_file), origin=str(self.recipe_file))
 
     def write_recipe(self, recipe: Any) -> Path:
         """Save the resolved ``recipe`` (a :class:`~domadapt.recipe.Recipe`), atomically, making the directory."""

@@ -1,7 +1,7 @@
 """The task contract: a task head trained on encoded source data and evaluated on encoded target data.
 
 A task is a plugin in the ``domadapt.tasks`` group. The core gives it a :class:`TaskEnv` (the trained method, the
-two data sources, the device, a seed, the run directory) and gets back a :class:`TaskResult`: one row per
+two datasets, the device, a seed, the run directory) and gets back a :class:`TaskResult`: one row per
 protocol (``source_only``, ``adapted``, ``target_only``, ...) of headline metrics for the paper-style table, and
 full details (per-class figures, confusion matrices) for ``metrics.json``.
 
@@ -114,7 +114,7 @@ class TaskEnv:
     Attributes:
         method: the trained invariance learner, in eval mode, on ``device``.
         method_name: its registered name (for the table's "adapted" row title).
-        source, target: the data sources of domain A (labelled) and domain B.
+        source, target: the datasets of domain A (labelled) and domain B.
         image_size, channels, interpolation: the recipe's image preparation (``image_size`` an int or
             ``[height, width]``).
         device: where to run.
@@ -127,7 +127,7 @@ class TaskEnv:
         batch_size: images per batch of :meth:`encode`, :meth:`batches` and :meth:`encoded`.
         num_workers: data-loader processes that read images for :meth:`batches` and :meth:`encoded`.
         log: where a task says something the user should see (a line on the console).
-        domains: every domain of the recipe, name -> data source (``source`` and ``target`` are two of them).
+        domains: every domain of the recipe, name -> dataset (``source`` and ``target`` are two of them).
         source_domain, target_domain: the names of the task's source and target domains. A task speaks of its
             source and target as ``"A"`` and ``"B"`` (or by the domains' names); :meth:`domain_name` turns either
             into the recipe's name, which is what the method's ``encode`` is given.
@@ -360,11 +360,14 @@ class Task:
 
     Class attributes:
         Config: the dataclass of the task's options (``None``: it takes none).
+        former_names: names the plugin had before a rename; a recipe that uses one still resolves to it, with a
+            one-line deprecation message.
         report_figures: (glob pattern, caption) pairs of figures the task writes in its files folder, which the
             default :meth:`report_sections` puts in the run report.
     """
 
     Config: ClassVar[type | None] = None
+    former_names: ClassVar[tuple[str, ...]] = ()  # names before a rename (registry.current_name)
     # Figures the task writes in its files folder, as (glob pattern, caption) pairs: the default
     # :meth:`report_sections` puts each match in the run report.
     report_figures: ClassVar[tuple[tuple[str, str], ...]] = ()
@@ -376,14 +379,14 @@ class Task:
     def conformance_recipe(cls, workdir: Path) -> dict[str, Any]:
         """A tiny recipe (plain data) that runs this task in seconds, for the conformance kit
         (:func:`domadapt.testing.check_task`); its ``task`` section holds the task's options (the kit sets the
-        name). Files it needs go under ``workdir``, an empty folder. Default: ``{}``, the kit's tiny identity
+        name). Files it needs go under ``workdir``, an empty folder. Default: ``{}``, the kit's tiny passthrough
         recipe on generated squares and discs."""
         return {}
 
     def check_data(self, source: Any, target: Any, domains: dict[str, Any] | None = None) -> None:
         """Check the data the task will need before any training starts (``fit`` and ``eval`` call it before
         anything is trained or written), raising ``DataError`` with one line naming the bad file. ``source`` and
-        ``target`` are the task's two data sources; ``domains`` maps every domain name of the recipe to its data
+        ``target`` are the task's two datasets; ``domains`` maps every domain name of the recipe to its data
         source (for a task that uses more than two). Default: nothing."""
 
     def run(self, env: TaskEnv) -> TaskResult:  # pragma: no cover - interface

@@ -9,8 +9,8 @@
 name: mfnet_segmentation
 seed: 0
 data:
-  source: {name: mfnet, root: ~/datasets/mfnet, modality: rgb}
-  target: {name: mfnet, root: ~/datasets/mfnet, modality: thermal}
+  source: {name: mfnet_rgbt, root: ~/datasets/mfnet, modality: rgb}
+  target: {name: mfnet_rgbt, root: ~/datasets/mfnet, modality: thermal}
   image_size: [256, 256]
   load_size: [480, 640]      # no resizing: crops at the native scale the heads see
   flip: true

@@ -1,7 +1,7 @@
 # MNIST -> USPS with the loss weights of the released MDII code (sejong-rcv/MDII, run/train.sh: loss_type
 # En+SF, no_AA_BB) instead of the paper's. Differences from recipes/mnist_usps.yaml (see docs/fidelity.md):
 #   - identity loss on, at lambda_identity * lambda_cycle = 0.5 * 10 = 5;
-#   - the identity outputs G_A(M(X_A)) are extra fakes for the discriminators, pushed to look real at 0.5;
+#   - the identity outputs G_IA(M(X_A)) are extra fakes for the discriminators, pushed to look real at 0.5;
 #   - SSIM (Eq. 4) is computed and logged but never optimised (weight 0);
 #   - the encoder terms are halved: domain 0.5, triplet 0.05, and the triplet distance is taken over the last
 #     axis only (torch.nn.TripletMarginLoss on 4-D tensors);

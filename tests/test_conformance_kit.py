@@ -14,7 +14,7 @@ from torch import nn
 
 from domadapt import registry
 from domadapt.data.augmentations import Flip, Transform
-from domadapt.data.base import DataSource, TensorImages, check_split
+from domadapt.data.base import DomainDataset, TensorImages, check_split
 from domadapt.losses.base import ConstraintLoss
 from domadapt.losses.cycle import CycleLoss
 from domadapt.methods.base import MODEL_RANGE
@@ -70,7 +70,7 @@ def test_transform_contract_breaks(obj, match):
 # -------------------------------------------------------------------------------------------------- datasets
 
 
-class Digits(DataSource):
+class Digits(DomainDataset):
     description = "eight generated images (a broken source for the kit's tests)"
     num_classes = 2
 
@@ -168,7 +168,7 @@ def test_method_contract_breaks(obj, match):
 def test_a_method_that_accepts_no_usual_size_is_named():
     class Picky(CycleGANMethod):
         @classmethod
-        def check_data(cls, data, config):
+        def check_image_size(cls, data, config):
             raise ValueError(f"image_size {data.image_size} is never right")
 
     _fails("accepts none of the image sizes tried", check_method, "methods", "kit_picky", Picky, SMALL_GAN)

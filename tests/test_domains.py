@@ -96,7 +96,7 @@ def test_bad_domains_are_one_clear_error_at_their_key(change, path, words):
     data["data"].update(change)
     with pytest.raises(RecipeError) as err:
         parse_recipe(data)
-    assert err.value.path == path and words in str(err.value)
+    assert err.value.key_path == path and words in str(err.value)
 
 
 def test_a_two_domain_method_refuses_three_domains_and_fdn_takes_them():
@@ -120,7 +120,7 @@ def test_one_loss_class_under_several_names_with_use():
     data["losses"]["rec_l1"]["use"] = "reconstructoin"
     with pytest.raises(RecipeError) as err:
         parse_recipe(data)
-    assert err.value.path == "losses.rec_l1.use" and "reconstructoin" in str(err.value)
+    assert err.value.key_path == "losses.rec_l1.use" and "reconstructoin" in str(err.value)
 
 
 def test_fdn_losses_do_not_feed_image_losses_and_an_odd_batch_is_refused():
@@ -131,7 +131,7 @@ def test_fdn_losses_do_not_feed_image_losses_and_an_odd_batch_is_refused():
     data = fdn_data(2, batch_size=3)
     with pytest.raises(RecipeError, match="train.batch_size must be even") as err:
         parse_recipe(data)
-    assert err.value.path == "train.batch_size"
+    assert err.value.key_path == "train.batch_size"
 
 
 def test_optimiser_groups_fall_back_to_the_train_section():
@@ -142,7 +142,7 @@ def test_optimiser_groups_fall_back_to_the_train_section():
     data["train"]["generator"] = {"lr": -1.0}
     with pytest.raises(RecipeError) as err:
         parse_recipe(data)
-    assert err.value.path == "train.generator.lr"
+    assert err.value.key_path == "train.generator.lr"
 
 
 # ------------------------------------------------------------------------------------------------ pairs
@@ -355,7 +355,7 @@ def test_augmentations_named_in_the_recipe_run_on_every_domain_from_the_items_se
     data["data"]["augment"] = [{"name": "warp"}]
     with pytest.raises(RecipeError) as err:
         parse_recipe(data)
-    assert err.value.path == "data.augment[0].name"
+    assert err.value.key_path == "data.augment[0].name"
 
 
 def test_a_perceptual_loss_without_its_pretrained_weights_stops_the_recipe_at_its_key(monkeypatch, tmp_path):
@@ -366,7 +366,7 @@ def test_a_perceptual_loss_without_its_pretrained_weights_stops_the_recipe_at_it
     data["losses"]["rec_feat"] = {"use": "perceptual", "backbone": "resnet18", "layers": [1], "weight": 1.0}
     with pytest.raises(RecipeError) as err:
         parse_recipe(data)
-    assert err.value.path == "losses.rec_feat" and "resnet18" in str(err.value)
+    assert err.value.key_path == "losses.rec_feat" and "resnet18" in str(err.value)
     data["losses"]["rec_feat"]["pretrained"] = False
     assert parse_recipe(data).losses[-1].use == "perceptual"
 

@@ -1,7 +1,7 @@
 """Re-evaluating a run with other task or data options (``eval_recipe``, ``evaluate``, ``domadapt eval --set
 --out``), and ``Task.check_data`` stopping ``fit`` before a run directory exists.
 
-The run is the identity method on the generated shapes (nothing to train), with a probe task registered here whose
+The run is the passthrough method on the generated shapes (nothing to train), with a probe task registered here whose
 one metric is a known function of its options and of the data: the mean of the prepared target images times
 ``scale``.
 """
@@ -72,7 +72,7 @@ def tasks(monkeypatch):
 
 
 def identity_recipe(**task):
-    return tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "probe", **task})
+    return tiny_recipe_data(method={"name": "passthrough"}, losses={}, task={"name": "probe", **task})
 
 
 @pytest.fixture
@@ -97,7 +97,7 @@ def test_eval_recipe_keeps_the_runs_task_options_and_applies_overrides(run):
     r = eval_recipe(run, overrides=["task.scale=3", "task.split=train", "data.target.count=5"])
     assert r.task.name == "probe" and r.task.config.scale == 3.0 and r.task.config.split == "train"
     assert r.target.config.count == 5
-    assert r.method.name == "identity" and r.seed == 0  # everything else as the run saved it
+    assert r.method.name == "passthrough" and r.seed == 0  # everything else as the run saved it
     other = eval_recipe(run, "probe_other", overrides=["task.scale=0.5"])
     assert other.task.name == "probe_other" and other.task.config.scale == 0.5
 
@@ -112,7 +112,7 @@ def test_eval_recipe_keeps_the_runs_task_options_and_applies_overrides(run):
 def test_eval_refuses_to_change_what_was_trained(run, override, key):
     with pytest.raises(RecipeError, match=r"eval can change only task\.\* and data\.\*") as info:
         eval_recipe(run, overrides=["task.scale=3", override])
-    assert info.value.path == key and override in str(info.value)
+    assert info.value.key_path == key and override in str(info.value)
     with pytest.raises(RecipeError, match="eval can change only"):
         evaluate(run, device="cpu", overrides=[override])
     assert not (run / "eval_probe.json").exists()
@@ -121,10 +121,10 @@ def test_eval_refuses_to_change_what_was_trained(run, override, key):
 def test_a_bad_task_override_names_its_key(run):
     with pytest.raises(RecipeError, match="accepted keys: scale, split") as info:
         eval_recipe(run, overrides=["task.nope=1"])
-    assert info.value.path == "task.nope"
+    assert info.value.key_path == "task.nope"
     with pytest.raises(RecipeError, match="'val'") as info:
         eval_recipe(run, overrides=["task.split=val"])
-    assert info.value.path == "task.split"
+    assert info.value.key_path == "task.split"
 
 
 # --------------------------------------------------------------------------------------------- evaluate
@@ -207,7 +207,7 @@ def test_check_data_failing_in_fit_leaves_no_run_directory(tmp_path):
     with pytest.raises(DataError, match="frame_0007.png has no position"):
         fit(recipe, tmp_path / "run", show_progress=False)
     assert not (tmp_path / "run").exists()
-    ((source, target),) = PickyTask.checked  # called once, with the recipe's two data sources
+    ((source, target),) = PickyTask.checked  # called once, with the recipe's two datasets
     assert isinstance(source, SyntheticShapes) and isinstance(target, SyntheticShapes)
     assert (source.config.domain, target.config.domain) == ("A", "B")
     # Through the CLI: one line, exit 1, still no directory.
@@ -226,7 +226,7 @@ class OldSignatureTask(ProbeTask):
 
 def test_a_check_data_without_domains_is_named_as_the_plugins_error(tmp_path):
     registry.register("tasks", "old_signature", OldSignatureTask)
-    data = tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "old_signature"})
+    data = tiny_recipe_data(method={"name": "passthrough"}, losses={}, task={"name": "old_signature"})
     with pytest.raises(PluginError, match=r"task 'old_signature': check_data must take \(source, target, domains"):
         fit(parse_recipe(data), tmp_path / "run", show_progress=False)
     assert not (tmp_path / "run").exists()
@@ -236,7 +236,7 @@ def test_check_data_failing_never_touches_an_existing_run(run):
     before = sorted(p.name for p in run.iterdir())
     metrics = (run / "metrics.json").read_text()
     with pytest.raises(DataError):
-        fit(parse_recipe(tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "picky"})), run,
+        fit(parse_recipe(tiny_recipe_data(method={"name": "passthrough"}, losses={}, task={"name": "picky"})), run,
             force=True, show_progress=False)
     assert sorted(p.name for p in run.iterdir()) == before and (run / "metrics.json").read_text() == metrics
 

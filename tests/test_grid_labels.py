@@ -19,14 +19,14 @@ from domadapt.train.visuals import save_grid, sidecar_path, to_unit_range
 DARK = 128  # a pixel of drawn text is darker than this; the background is white
 
 _METHODS = {
-    "identity": ({"name": "identity"}, 16),
+    "passthrough": ({"name": "passthrough"}, 16),
     "mdi": ({"name": "mdi", "ngf": 4, "nef": 4, "ndf": 4, "n_blocks": 1, "invariant_blocks": 2, "n_layers_d": 2}, 16),
     "cyclegan": ({"name": "cyclegan", "ngf": 4, "ndf": 4, "n_blocks": 1, "n_layers_d": 2}, 16),
     "fdn": ({"name": "fdn", "arch": "mnist"}, 28),
 }
 
 _EXPECTED = {
-    "identity": [],
+    "passthrough": [],
     "mdi": ["invariant A", "invariant B"],
     "cyclegan": ["A→B translated", "B→A translated"],
     "fdn": ["reconstructed A", "reconstructed B", "place A, appearance B", "place B, appearance A"],

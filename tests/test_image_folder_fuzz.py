@@ -16,7 +16,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from domadapt.cli import app
-from domadapt.data.image_folder import ImageFolderSource
+from domadapt.data.image_folder import ImageFolderDataset
 from domadapt.errors import DataError
 from domadapt.testing import tiny_recipe_data
 
@@ -88,8 +88,8 @@ def _write(folder: Path, name: str, data: bytes | None) -> Path:
     return path
 
 
-def _source(root: Path) -> ImageFolderSource:
-    return ImageFolderSource(ImageFolderSource.Config(root=str(root)))
+def _source(root: Path) -> ImageFolderDataset:
+    return ImageFolderDataset(ImageFolderDataset.Config(root=str(root)))
 
 
 @pytest.mark.parametrize("case", CASES, ids=str)

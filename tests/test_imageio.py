@@ -15,7 +15,7 @@ from PIL import Image
 from domadapt.api import prepare_run_dir
 from domadapt.config import build
 from domadapt.data.base import TensorImages
-from domadapt.data.image_folder import ImageFolderSource
+from domadapt.data.image_folder import ImageFolderDataset
 from domadapt.data.imageio import DepthNorm, image_header, read_image
 from domadapt.data.transforms import augment
 from domadapt.data.unaligned import UnalignedPairs
@@ -136,7 +136,7 @@ def test_image_folder_reads_with_the_recipes_depth_rule(tmp_path):
     assert recipe.source.config.depth == DepthNorm("fixed", 7000.0, 9000.0)
     image, label = recipe.source.cls(recipe.source.config).load("train")[0]
     assert label == -1 and image[0].tolist() == [[0.0, 0.0, 0.25], [0.5, 1.0, 1.0]]
-    default = ImageFolderSource(ImageFolderSource.Config(root=str(tmp_path))).load("train")[0][0]
+    default = ImageFolderDataset(ImageFolderDataset.Config(root=str(tmp_path))).load("train")[0][0]
     assert default[0, 1, 0].item() == pytest.approx(8000 / 65535)
 
 
@@ -150,18 +150,18 @@ def test_image_folder_reads_with_the_recipes_depth_rule(tmp_path):
 def test_a_bad_depth_rule_is_a_recipe_error_with_its_key_path(tmp_path, depth, message):
     with pytest.raises(RecipeError, match=message) as info:
         build(DepthNorm, depth, "data.source.depth", "r.yaml")
-    assert info.value.path == "data.source.depth" and str(info.value).startswith("r.yaml: data.source.depth: ")
+    assert info.value.key_path == "data.source.depth" and str(info.value).startswith("r.yaml: data.source.depth: ")
     data = tiny_recipe_data()
     data["data"]["source"] = {"name": "image_folder", "root": str(tmp_path), "depth": depth}
     with pytest.raises(RecipeError, match=message) as info:
         parse_recipe(data)
-    assert info.value.path == "data.source.depth"
+    assert info.value.key_path == "data.source.depth"
 
 
 def test_an_unknown_depth_rule_names_the_choices():
     with pytest.raises(RecipeError, match="'gamma'.*'fixed', 'minmax', 'percentile'") as info:
         build(DepthNorm, {"rule": "gamma"}, "data.source.depth")
-    assert info.value.path == "data.source.depth.rule"
+    assert info.value.key_path == "data.source.depth.rule"
 
 
 # --------------------------------------------------------------------------------------------- errors, headers
@@ -259,7 +259,8 @@ def test_bad_sizes_are_refused_with_the_key_path(keys, path, needle):
     with pytest.raises(RecipeError) as info:
         parse_recipe(data_with(**keys))
     # The key path, then the message naming the key and its value ("data: image_size [16] must be ...").
-    assert info.value.path.startswith(path) and str(info.value).startswith(f"{info.value.path}: "), str(info.value)
+    error = info.value
+    assert error.key_path.startswith(path) and str(error).startswith(f"{error.key_path}: "), str(error)
     assert needle in str(info.value)
 
 
@@ -281,7 +282,7 @@ def test_gan_size_check_holds_for_height_and_width():
         data["losses"] = {"cycle": {"weight": 10.0}}
         with pytest.raises(RecipeError, match="not a multiple of 4") as info:
             parse_recipe(data)
-        assert info.value.path == "data.image_size"
+        assert info.value.key_path == "data.image_size"
 
 
 def _augment_before_non_square(x, load_size, image_size, flip, generator, interpolation="bilinear"):
@@ -373,7 +374,7 @@ def test_a_tiny_mdi_trains_on_non_square_crops_and_encodes_at_any_size(tmp_path)
         assert y.shape == (2, c, 16, 24)
         # M is fully convolutional: another size, not even a multiple of 4, comes back at its size.
         assert method.encode(torch.rand(2, 1, 13, 17) * 2 - 1, "B").shape == (2, c, 13, 17)
-        assert method.G_A(y).shape == (2, 1, 16, 24)
+        assert method.G_IA(y).shape == (2, 1, 16, 24)
         # The checkpoint of a non-square run loads and encodes the same.
         reloaded = load_method(recipe, run, "cpu")
         assert torch.allclose(reloaded.encode(x, "A"), y, atol=1e-6)

@@ -26,7 +26,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("recipe", "plugin"),
     ("rundir",),
     ("train",),  # the engine
-    ("report", "reference"),
+    ("report", "catalog"),
+    ("reference",),  # the former name of catalog
     ("api",),
     ("study", "testing"),
     ("cli",),

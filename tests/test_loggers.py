@@ -73,7 +73,7 @@ def test_tensorboard_not_installed_fails_at_load_naming_the_key(tmp_path, monkey
     path.write_text(yaml.safe_dump(_recipe(loggers=["jsonl", "tensorboard"])))
     with pytest.raises(RecipeError) as info:
         load_recipe(path)
-    assert info.value.path == "train.loggers" and info.value.source == str(path)
+    assert info.value.key_path == "train.loggers" and info.value.origin == str(path)
     message = str(info.value)
     assert message.startswith(f"{path}: train.loggers: ") and "pip install tensorboard" in message
     assert "\n" not in message
@@ -97,13 +97,13 @@ def test_loggers_without_jsonl_or_twice_are_refused(loggers, needle, monkeypatch
     _tensorboard_spec(monkeypatch, object())  # installed or not, these are refused for what they list
     with pytest.raises(RecipeError) as info:
         parse_recipe(_recipe(loggers=loggers))
-    assert info.value.path == "train.loggers" and needle in info.value.message
+    assert info.value.key_path == "train.loggers" and needle in info.value.message
 
 
 def test_an_unknown_logger_names_its_place_in_the_list():
     with pytest.raises(RecipeError) as info:
         parse_recipe(_recipe(loggers=["jsonl", "wandb"]))
-    assert info.value.path == "train.loggers[1]" and "'tensorboard'" in info.value.message
+    assert info.value.key_path == "train.loggers[1]" and "'tensorboard'" in info.value.message
 
 
 def test_scalar_tags_are_grouped_by_kind():

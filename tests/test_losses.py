@@ -455,17 +455,17 @@ def test_mdi_context_shapes_and_batched_invariant_model():
         y_ba, f_ba = method.M(c.x_ba)
         assert torch.allclose(c.y_ab, y_ab, atol=1e-5) and torch.allclose(c.f_ab, f_ab, atol=1e-5)
         assert torch.allclose(c.y_ba, y_ba, atol=1e-5) and torch.allclose(c.f_ba, f_ba, atol=1e-5)
-        # The paper's notation: x_ab = G_B(y_a), x_aba = G_A(y_ab), x_aa = G_A(y_a).
-        assert torch.allclose(c.x_ab, method.G_B(y_a), atol=1e-5)
-        assert torch.allclose(c.x_ba, method.G_A(y_b), atol=1e-5)
-        assert torch.allclose(c.x_aba, method.G_A(c.y_ab), atol=1e-5)
-        assert torch.allclose(c.x_aa, method.G_A(c.y_a), atol=1e-5)
+        # The paper's notation: x_ab = G_IB(y_a), x_aba = G_IA(y_ab), x_aa = G_IA(y_a).
+        assert torch.allclose(c.x_ab, method.G_IB(y_a), atol=1e-5)
+        assert torch.allclose(c.x_ba, method.G_IA(y_b), atol=1e-5)
+        assert torch.allclose(c.x_aba, method.G_IA(c.y_ab), atol=1e-5)
+        assert torch.allclose(c.x_aa, method.G_IA(c.y_a), atol=1e-5)
         assert c.discriminators["A"] is method.D_A and c.discriminators["B"] is method.D_B
 
 
 def test_mdi_context_is_lazy_and_cached():
     method = _tiny_mdi()
-    m_calls, ga_calls, gb_calls = (_count_calls(n) for n in (method.M, method.G_A, method.G_B))
+    m_calls, ga_calls, gb_calls = (_count_calls(n) for n in (method.M, method.G_IA, method.G_IB))
     x_a, x_b = torch.rand(2, 1, 16, 16) * 2 - 1, torch.rand(2, 1, 16, 16) * 2 - 1
     with torch.no_grad():
         c = method.context(x_a, x_b)

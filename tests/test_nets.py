@@ -377,7 +377,7 @@ def test_the_released_codes_invariant_dropout_is_an_option_of_mdi():
     released = MDIMethod(MDIMethod.Config(nef=8, ngf=8, ndf=8, n_blocks=1, invariant_blocks=3,
                                           invariant_dropout=True), channels=1)
     assert not dropouts(plain.M) and len(dropouts(released.M)) == 3  # one per residual block of M
-    assert all(d.p == 0.5 for d in dropouts(released.M)) and not dropouts(released.G_A)
+    assert all(d.p == 0.5 for d in dropouts(released.M)) and not dropouts(released.G_IA)
     count = lambda net: sum(p.numel() for p in net.parameters())  # noqa: E731
     assert count(plain.M) == count(released.M)
     m = InvariantModel(1, 1, 8, 3, use_dropout=True).eval()  # off in eval mode: encoding is deterministic

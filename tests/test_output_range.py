@@ -102,7 +102,7 @@ def test_a_translation_with_no_negative_value_is_mapped_from_minus_one_one_not_s
 def test_identity_writes_a_bright_image_back_as_it_was(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    (run / "recipe.yaml").write_text(yaml.safe_dump(tiny_recipe_data(method={"name": "identity"}, losses={})))
+    (run / "recipe.yaml").write_text(yaml.safe_dump(tiny_recipe_data(method={"name": "passthrough"}, losses={})))
     folder = tmp_path / "images"
     folder.mkdir()
     image = np.tile(np.linspace(128, 230, SIZE).astype(np.uint8), (SIZE, 1))  # all >= 0 in [-1, 1]
@@ -168,11 +168,11 @@ def test_every_registered_method_declares_the_range_of_its_encoding(name):
 def _tiny_methods():
     from domadapt.methods.cyclegan import CycleGANMethod
     from domadapt.methods.fdn import FDNMethod
-    from domadapt.methods.identity import IdentityMethod
+    from domadapt.methods.passthrough import PassthroughMethod
     from domadapt.methods.mdi import MDIMethod
 
     return {
-        "identity": (lambda: IdentityMethod(channels=1), SIZE),
+        "passthrough": (lambda: PassthroughMethod(channels=1), SIZE),
         "mdi": (lambda: MDIMethod(MDIMethod.Config(ngf=4, nef=4, ndf=4, n_blocks=1, invariant_blocks=2,
                                                    n_layers_d=2), channels=1), SIZE),
         "cyclegan": (lambda: CycleGANMethod(CycleGANMethod.Config(ngf=4, ndf=4, n_blocks=1, n_layers_d=2),
@@ -181,7 +181,7 @@ def _tiny_methods():
     }
 
 
-@pytest.mark.parametrize("name", ["identity", "mdi", "cyclegan", "fdn"])
+@pytest.mark.parametrize("name", ["passthrough", "mdi", "cyclegan", "fdn"])
 def test_built_in_methods_give_every_grid_row_its_range_and_encode_within_their_declared_range(name):
     torch.manual_seed(0)
     build, size = _tiny_methods()[name]

@@ -195,10 +195,10 @@ def test_missing_pretrained_weights_name_the_backbone_and_how_to_supply_them():
 def test_unknown_backbone_and_bad_levels_are_recipe_errors():
     with pytest.raises(RecipeError, match="unknown timm backbone 'resnet_does_not_exist'") as info:
         PerceptualLoss(Config(backbone="resnet_does_not_exist", pretrained=False))
-    assert info.value.path == "losses.perceptual.backbone"
+    assert info.value.key_path == "losses.perceptual.backbone"
     with pytest.raises(RecipeError, match="out of range for 'resnet18'.*4: layer4") as info:
         small(layers=[1, 5])
-    assert info.value.path == "losses.perceptual.layers"
+    assert info.value.key_path == "losses.perceptual.layers"
 
 
 def test_config_checks():

@@ -128,13 +128,13 @@ def test_override_bad_syntax():
     with pytest.raises(RecipeError) as info:
         apply_overrides(tiny_recipe_data(), ["trainepochs"])
     assert "trainepochs" in str(info.value) and "key.path=value" in str(info.value)
-    assert info.value.source == "--set"
+    assert info.value.origin == "--set"
     with pytest.raises(RecipeError) as info:
         apply_overrides(tiny_recipe_data(), ["train..epochs=1"])
     assert "empty key" in str(info.value)
     with pytest.raises(RecipeError) as info:
         apply_overrides(tiny_recipe_data(), ["train.epochs.x=1"])
-    assert info.value.path == "train.epochs.x"
+    assert info.value.key_path == "train.epochs.x"
     assert "train.epochs is 2" in str(info.value)
 
 
@@ -143,25 +143,25 @@ def test_override_bad_syntax():
 
 def test_unknown_top_level_key():
     e = parse_error(tiny_recipe_data(trian={"epochs": 1}))
-    assert e.path == "trian"
+    assert e.key_path == "trian"
     assert str(e).startswith("trian: ")
     assert "unknown key 'trian'" in str(e) and "train" in str(e)
 
 
 def test_unknown_nested_key():
     e = override_error(["train.epohcs=3"])
-    assert e.path == "train.epohcs"
+    assert e.key_path == "train.epohcs"
     assert str(e).startswith("train.epohcs: ")
     assert "epochs" in str(e)  # the accepted keys are listed
 
 
 def test_unknown_key_in_a_plugin_config():
     e = override_error(["losses.triplet_divs.margni=1"])
-    assert e.path == "losses.triplet_divs.margni" and "margin" in str(e)
+    assert e.key_path == "losses.triplet_divs.margni" and "margin" in str(e)
     e = override_error(["method.ngff=1"])
-    assert e.path == "method.ngff" and "ngf" in str(e)
+    assert e.key_path == "method.ngff" and "ngf" in str(e)
     e = override_error(["data.source.sizee=8"])
-    assert e.path == "data.source.sizee"
+    assert e.key_path == "data.source.sizee"
 
 
 @pytest.mark.parametrize("override, path, words", [
@@ -185,7 +185,7 @@ def test_unknown_key_in_a_plugin_config():
 ])
 def test_bad_values_name_their_path(override, path, words):
     e = override_error([override])
-    assert e.path == path
+    assert e.key_path == path
     assert str(e).startswith(f"{path}: ")
     for word in words:
         assert word in str(e)
@@ -193,29 +193,29 @@ def test_bad_values_name_their_path(override, path, words):
 
 def test_unknown_plugin_names_list_the_available_ones():
     e = override_error(["method.name=mdj"])
-    assert e.path == "method.name"
-    assert "mdj" in str(e) and "cyclegan" in str(e) and "identity" in str(e) and "mdi" in str(e)
+    assert e.key_path == "method.name"
+    assert "mdj" in str(e) and "cyclegan" in str(e) and "passthrough" in str(e) and "mdi" in str(e)
     e = parse_error(tiny_recipe_data(losses={"cycel": {"weight": 1}}))
-    assert e.path == "losses.cycel"
+    assert e.key_path == "losses.cycel"
     assert "cycel" in str(e)
     for name in ("adversarial", "cycle", "domain", "identity", "ssim_disc", "triplet_divs"):
         assert name in str(e)
     e = override_error(["data.target.name=mnist_typo"])
-    assert e.path == "data.target.name"
+    assert e.key_path == "data.target.name"
     assert "mnist_typo" in str(e) and "synthetic_shapes" in str(e)
 
 
 def test_method_without_name():
     e = parse_error(tiny_recipe_data(method={"ngf": 4}))
-    assert e.path == "method.name"
+    assert e.key_path == "method.name"
     e = parse_error(tiny_recipe_data(method="mdi"))
-    assert e.path == "method"
+    assert e.key_path == "method"
 
 
 @pytest.mark.parametrize("weight", [-1, -0.5, "heavy", True, None])
 def test_loss_weight_must_be_a_non_negative_number(weight):
     e = parse_error(tiny_recipe_data(losses={"cycle": {"weight": weight}}))
-    assert e.path == "losses.cycle.weight"
+    assert e.key_path == "losses.cycle.weight"
     assert "non-negative" in str(e) or "expected a number" in str(e)
 
 
@@ -226,30 +226,30 @@ def test_loss_weight_zero_is_accepted():
 
 def test_loss_options_must_be_a_mapping():
     e = parse_error(tiny_recipe_data(losses={"cycle": 10}))
-    assert e.path == "losses.cycle"
+    assert e.key_path == "losses.cycle"
 
 
 def test_missing_data_source_and_target():
     data = tiny_recipe_data()
     del data["data"]["source"]
     e = parse_error(data)
-    assert e.path == "data.source" and "missing required key" in str(e)
+    assert e.key_path == "data.source" and "missing required key" in str(e)
     data = tiny_recipe_data()
     del data["data"]["target"]
-    assert parse_error(data).path == "data.target"
-    assert parse_error(tiny_recipe_data(data={})).path == "data.source"
+    assert parse_error(data).key_path == "data.target"
+    assert parse_error(tiny_recipe_data(data={})).key_path == "data.source"
 
 
 def test_decay_epochs_larger_than_epochs():
     e = override_error(["train.decay_epochs=3"])
-    assert e.path == "train"
+    assert e.key_path == "train"
     assert "decay_epochs 3" in str(e) and "epochs 2" in str(e)
     assert parse_recipe(apply_overrides(tiny_recipe_data(), ["train.decay_epochs=2"])).train.decay_epochs == 2
 
 
 def test_load_size_smaller_than_image_size():
     e = override_error(["data.load_size=12"])
-    assert e.path == "data"
+    assert e.key_path == "data"
     assert "load_size 12" in str(e) and "image_size 16" in str(e)
     assert parse_recipe(apply_overrides(tiny_recipe_data(), ["data.load_size=16"])).data.load_size == 16
     assert parse_recipe(apply_overrides(tiny_recipe_data(), ["data.load_size=null"])).data.load_size is None
@@ -257,7 +257,7 @@ def test_load_size_smaller_than_image_size():
 
 def test_source_is_named_in_messages():
     e = parse_error(apply_overrides(tiny_recipe_data(), ["train.epochs=x"]), source="my.yaml")
-    assert e.source == "my.yaml" and e.path == "train.epochs"
+    assert e.origin == "my.yaml" and e.key_path == "train.epochs"
     assert str(e).startswith("my.yaml: train.epochs: ")
 
 
@@ -267,12 +267,12 @@ def test_source_is_named_in_messages():
 def test_loss_the_method_cannot_feed_is_rejected_naming_both():
     cyclegan = {"name": "cyclegan", "ngf": 4, "ndf": 4, "n_blocks": 1, "n_layers_d": 2}
     e = parse_error(tiny_recipe_data(method=cyclegan, losses={"adversarial": {}, "domain": {"weight": 1}}))
-    assert e.path == "losses.domain"
+    assert e.key_path == "losses.domain"
     assert "'domain'" in str(e) and "'cyclegan'" in str(e)
     assert "y_a" in str(e) and "y_ab" in str(e)
     for name in ("ssim_disc", "triplet_divs"):
         e = parse_error(tiny_recipe_data(method=cyclegan, losses={name: {}}))
-        assert e.path == f"losses.{name}" and name in str(e) and "cyclegan" in str(e)
+        assert e.key_path == f"losses.{name}" and name in str(e) and "cyclegan" in str(e)
 
 
 def test_cyclegan_takes_the_image_level_losses():
@@ -283,14 +283,14 @@ def test_cyclegan_takes_the_image_level_losses():
     assert [s.name for s in r.losses] == ["adversarial", "cycle", "identity"]
 
 
-def test_identity_method_takes_no_losses_and_no_options():
-    e = parse_error(tiny_recipe_data(method={"name": "identity"}))
-    assert e.path.startswith("losses")
-    assert "identity" in str(e)
-    r = parse_recipe(tiny_recipe_data(method={"name": "identity"}, losses={}))
-    assert r.method.name == "identity" and r.method.config is None and r.losses == []
-    e = parse_error(tiny_recipe_data(method={"name": "identity", "ngf": 4}, losses={}))
-    assert e.path == "method" and "takes no options" in str(e)
+def test_passthrough_method_takes_no_losses_and_no_options():
+    e = parse_error(tiny_recipe_data(method={"name": "passthrough"}))
+    assert e.key_path.startswith("losses")
+    assert "passthrough" in str(e)
+    r = parse_recipe(tiny_recipe_data(method={"name": "passthrough"}, losses={}))
+    assert r.method.name == "passthrough" and r.method.config is None and r.losses == []
+    e = parse_error(tiny_recipe_data(method={"name": "passthrough", "ngf": 4}, losses={}))
+    assert e.key_path == "method" and "takes no options" in str(e)
 
 
 class PixelMeanLoss(ConstraintLoss):
@@ -309,7 +309,7 @@ def test_a_plugin_that_is_not_its_groups_subclass_is_refused_at_its_key():
     registry.register("losses", "not_a_loss", NotALoss)
     try:
         e = parse_error(tiny_recipe_data(losses={"not_a_loss": {}}))
-        assert e.path == "losses.not_a_loss"
+        assert e.key_path == "losses.not_a_loss"
         assert "NotALoss" in str(e) and "domadapt.plugin.ConstraintLoss" in str(e)
     finally:
         registry.refresh(registrations=True)
@@ -323,11 +323,11 @@ def pixel_mean_loss():
 
 
 def test_untrainable_method_rejects_a_loss_it_could_feed(pixel_mean_loss):
-    # With a loss whose needs the identity method does produce, the "nothing to train" check is what fires.
+    # With a loss whose needs the passthrough method does produce, the "nothing to train" check is what fires.
     assert parse_recipe(tiny_recipe_data(losses={"pixel_mean": {}})).losses[0].name == "pixel_mean"
-    e = parse_error(tiny_recipe_data(method={"name": "identity"}, losses={"pixel_mean": {"weight": 2}}))
-    assert e.path == "losses"
-    assert "'identity'" in str(e) and "nothing to train" in str(e) and "pixel_mean" in str(e)
+    e = parse_error(tiny_recipe_data(method={"name": "passthrough"}, losses={"pixel_mean": {"weight": 2}}))
+    assert e.key_path == "losses"
+    assert "'passthrough'" in str(e) and "nothing to train" in str(e) and "pixel_mean" in str(e)
 
 
 # --------------------------------------------------------------------------------------------- round trip
@@ -337,9 +337,9 @@ def test_untrainable_method_rejects_a_loss_it_could_feed(pixel_mean_loss):
     tiny_recipe_data(),
     apply_overrides(tiny_recipe_data(), ["losses.triplet_divs.distance=last_axis", "train.lr=1e-3",
                                          "losses.adversarial.identity_fakes=0.5", "data.load_size=null"]),
-    tiny_recipe_data(method={"name": "identity"}, losses={}),
+    tiny_recipe_data(method={"name": "passthrough"}, losses={}),
     tiny_recipe_data(method={"name": "cyclegan", "ngf": 4, "n_layers_d": 2}, losses={"cycle": {"weight": 10}}),
-], ids=["tiny", "overridden", "identity", "cyclegan"])
+], ids=["tiny", "overridden", "passthrough", "cyclegan"])
 def test_dump_recipe_round_trip(data):
     r = parse_recipe(data)
     text = dump_recipe(r)
@@ -377,7 +377,7 @@ def test_load_recipe_errors_name_the_file(tmp_path):
     path.write_text(yaml.safe_dump(apply_overrides(tiny_recipe_data(), ["train.epohcs=1"])))
     with pytest.raises(RecipeError) as info:
         load_recipe(path)
-    assert info.value.source == str(path) and info.value.path == "train.epohcs"
+    assert info.value.origin == str(path) and info.value.key_path == "train.epohcs"
     assert str(info.value).startswith(f"{path}: train.epohcs: ")
 
 
@@ -386,7 +386,7 @@ def test_load_recipe_missing_file(tmp_path):
     with pytest.raises(RecipeError) as info:
         load_recipe(path)
     assert "nope.yaml" in str(info.value) and "cannot read" in str(info.value)
-    assert info.value.source == str(path)
+    assert info.value.origin == str(path)
 
 
 def test_load_recipe_invalid_yaml_gives_the_line(tmp_path):
@@ -413,7 +413,7 @@ def test_load_recipe_must_be_a_mapping(tmp_path):
     empty.write_text("")
     with pytest.raises(RecipeError) as info:
         load_recipe(empty)
-    assert info.value.path == "data.source"
+    assert info.value.key_path == "data.source"
 
 
 def test_yaml_exponent_float_is_accepted(tmp_path):
@@ -440,7 +440,7 @@ def test_yaml_exponent_loss_weight_is_accepted():
 
 def test_nan_loss_weight_is_rejected():
     e = override_error(["losses.cycle.weight=.nan"])
-    assert e.path == "losses.cycle.weight"
+    assert e.key_path == "losses.cycle.weight"
 
 
 @pytest.mark.parametrize("override", ["train.beta1=.nan", "losses.triplet_divs.margin=.nan"])
@@ -454,7 +454,7 @@ def test_nan_is_rejected_by_bounds(override):
 ])
 def test_image_sizes_the_gan_nets_cannot_take_are_rejected_at_load(override, needle):
     e = override_error(override)
-    assert e.path == "data.image_size" and needle in str(e)
+    assert e.key_path == "data.image_size" and needle in str(e)
 
 
 @pytest.mark.parametrize("value, level", [("nets", "nets"), ("blocks", "blocks"), (True, "blocks"), (False, "none")])
@@ -467,7 +467,7 @@ def test_checkpoint_levels_and_the_older_boolean_form_load(value, level):
     method = build_method(parse_recipe(data))
     blocks = [m for m in method.modules() if isinstance(m, ResnetBlock)]
     assert blocks and all(b.checkpoint == (level != "none") for b in blocks)
-    assert method.M.checkpoint_net == (level == "nets") and method.G_A.checkpoint_net == (level == "nets")
+    assert method.M.checkpoint_net == (level == "nets") and method.G_IA.checkpoint_net == (level == "nets")
 
 
 def test_unknown_checkpoint_level_names_the_key():

@@ -58,7 +58,7 @@ def test_a_file_that_is_not_utf8_text_is_one_recipe_error_naming_the_file(tmp_pa
     msg = _one_line(info.value)
     assert msg.startswith(f"{path}: not a UTF-8 text (YAML) file"), msg
     assert f"byte offset {offset}" in msg, msg
-    assert info.value.source == str(path)
+    assert info.value.origin == str(path)
     if kind == "png":
         assert "PNG image" in msg
     if kind == "utf-16":

@@ -99,7 +99,7 @@ CONTAINERS = [[], [1], [8, 8], [8], [8, 8, 8], [0, 10**30], [-8, 8], [64, 64.0],
               [[]], [float("nan")], [1e308, 1], {}, {"x": 1}, {1: 2}, {None: 1}, {"name": None}, {"name": 5},
               {"name": "nope"}, {"name": "mdi"}, {"name": "synthetic_shapes"}, {"weight": -1}, {"": 1},
               {"a\nb": 1}]
-NAMES = ["no_such_plugin", "", " ", "MDI", "mdi ", "mdi", "fdn", "cyclegan", "identity", "synthetic_shapes", "mnist",
+NAMES = ["no_such_plugin", "", " ", "MDI", "mdi ", "mdi", "fdn", "cyclegan", "passthrough", "synthetic_shapes", "mnist",
          "usps", "synthetic_route", "linear_gaussian", "classification", "place_recognition", "segmentation",
          "flip", "perspective", "densevlad", "adversarial", "cycle", "perceptual", "a\nb", "x" * 500, "[/x]",
          "a.b:c", "os:system", "../x"]
@@ -239,9 +239,9 @@ def _outcome(fn, sources: str | tuple[str, ...], what: str, failures: list[str],
         if isinstance(exc, RecipeError):
             if not msg.startswith(sources):
                 problems.append(f"does not start with {' or '.join(sources)}")
-            if not exc.path and not any(s in msg for s in _NO_KEY_PATH):
+            if not exc.key_path and not any(s in msg for s in _NO_KEY_PATH):
                 problems.append("names no key path")
-            if exc.path and exc.path not in msg:
+            if exc.key_path and exc.key_path not in msg:
                 problems.append("the key path is not in the message")
         if problems:
             failures.append(f"{what}: {', '.join(problems)}: {type(exc).__name__}: {msg[:300]!r}")
@@ -268,7 +268,7 @@ def _assert_clean(failures: list[str], times: list[tuple[float, str]]) -> None:
 def test_every_shipped_recipe_and_study_validates():
     assert len(RECIPES) >= 10 and len(STUDIES) >= 5
     for path in RECIPES:
-        parse_recipe(read_recipe_file(path), source=str(path))
+        parse_recipe(read_recipe_file(path), origin=str(path))
     for path in STUDIES:
         load_study(path)
 
@@ -280,12 +280,12 @@ def test_mutated_recipes_validate_or_fail_in_one_line(capsys, record_property):
     for path in RECIPES:
         source = str(path)
         written = read_recipe_file(path)
-        forms = [written, parse_recipe(written, source=source).to_dict()]
+        forms = [written, parse_recipe(written, origin=source).to_dict()]
         for i in range(2 * CASES_PER_RECIPE):
             data = copy.deepcopy(forms[i % 2])
             done = [d for d in (mutator.mutate(data) for _ in range(int(rng.integers(1, 4)))) if d]
             what = f"{path.name} ({'resolved' if i % 2 else 'as written'}) {'; '.join(done)}"
-            outcomes[_outcome(lambda: parse_recipe(data, source=source), source, what, failures, times)] += 1
+            outcomes[_outcome(lambda: parse_recipe(data, origin=source), source, what, failures, times)] += 1
     _report(capsys, record_property, "mutated recipe data through parse_recipe", outcomes)
     _assert_clean(failures, times)
     assert outcomes["ok"] > 0 and outcomes["RecipeError"] > sum(outcomes.values()) // 2
@@ -308,7 +308,7 @@ def test_mutated_overrides_validate_or_fail_in_one_line(capsys, record_property)
                 items.append(rng.choice(["novalue", "=x", "a..b=1", ".a=1", "seed.x=1", "name.x.y=2"]))
 
             def run(items=items):
-                parse_recipe(apply_overrides(data, items), source=source)
+                parse_recipe(apply_overrides(data, items), origin=source)
 
             outcomes[_outcome(run, (source, "--set"), f"{path.name} --set {items}", failures, times)] += 1
     _report(capsys, record_property, "--set overrides", outcomes)
@@ -413,7 +413,7 @@ def test_mutated_yaml_texts_read_or_fail_in_one_line(tmp_path, capsys, record_pr
     source = str(path)
 
     def read_and_parse():
-        parse_recipe(read_recipe_file(path), source=source)
+        parse_recipe(read_recipe_file(path), origin=source)
 
     def read_only():
         read_recipe_file(path)
@@ -489,7 +489,7 @@ def test_a_few_mutated_tiny_recipes_that_validate_also_train(tmp_path, capsys, r
                 done.append(f"alias {path}=*{other_path}")
         data["train"] = dict(train)
         try:
-            recipe = parse_recipe(data, source="tiny")
+            recipe = parse_recipe(data, origin="tiny")
         except RecipeError:
             continue
         run_dir = tmp_path / f"run{i}"
@@ -509,9 +509,9 @@ def test_a_few_mutated_tiny_recipes_that_validate_also_train(tmp_path, capsys, r
 
 def _error(data, source="r.yaml") -> str:
     with pytest.raises(RecipeError) as info:
-        parse_recipe(data, source=source)
+        parse_recipe(data, origin=source)
     msg = str(info.value)
-    assert "\n" not in msg and msg.startswith(f"{source}: {info.value.path}: ")
+    assert "\n" not in msg and msg.startswith(f"{source}: {info.value.key_path}: ")
     return msg
 
 

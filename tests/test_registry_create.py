@@ -89,22 +89,22 @@ def test_create_builds_the_config_from_keyword_options(tv):
 
 def test_create_rejects_a_bad_option_as_the_recipe_builder_does(tv):
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", p=0.5))
-    assert error.path == "losses.tv_smooth.p" and "out of range; must be at least 1.0" in error.message
+    assert error.key_path == "losses.tv_smooth.p" and "out of range; must be at least 1.0" in error.message
     with pytest.raises(RecipeError) as same:
         build(TVSmooth.Config, {"p": 0.5}, "losses.tv_smooth")
     assert str(error) == str(same.value)
 
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", mode="l3"))
-    assert error.path == "losses.tv_smooth.mode" and "expected one of 'l1', 'l2'" in error.message
+    assert error.key_path == "losses.tv_smooth.mode" and "expected one of 'l1', 'l2'" in error.message
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", p="two"))
-    assert error.path == "losses.tv_smooth.p" and "expected a number" in error.message
+    assert error.key_path == "losses.tv_smooth.p" and "expected a number" in error.message
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", p=3, mode="l2"))
-    assert error.path == "losses.tv_smooth" and error.message == "p above 2 needs mode l1"  # Config.check()
+    assert error.key_path == "losses.tv_smooth" and error.message == "p above 2 needs mode l1"  # Config.check()
 
 
 def test_create_names_an_unknown_option_and_lists_the_accepted_ones(tv):
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", colour="red"))
-    assert error.path == "losses.tv_smooth.colour"
+    assert error.key_path == "losses.tv_smooth.colour"
     assert error.message == "unknown key 'colour'; accepted keys: mode, p"
 
 
@@ -113,9 +113,9 @@ def test_create_from_a_mapping_with_keyword_options_laid_over_it(tv):
     assert loss.config == TVSmooth.Config(p=3.0, mode="l1")
     assert registry.create("losses", "tv_smooth", {"p": 3}, p=1.5).config.p == 1.5
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", {"p": 0}))
-    assert error.path == "losses.tv_smooth.p"
+    assert error.key_path == "losses.tv_smooth.p"
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", {"weight": 1}))
-    assert error.path == "losses.tv_smooth.weight" and "accepted keys: mode, p" in error.message
+    assert error.key_path == "losses.tv_smooth.weight" and "accepted keys: mode, p" in error.message
 
 
 def test_create_validates_a_config_built_directly(tv):
@@ -126,13 +126,13 @@ def test_create_validates_a_config_built_directly(tv):
 
     # A dataclass's own constructor checks nothing: create checks it as a recipe would.
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", config=TVSmooth.Config(p=0.1)))
-    assert error.path == "losses.tv_smooth.p" and "out of range" in error.message
+    assert error.key_path == "losses.tv_smooth.p" and "out of range" in error.message
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", config=TVSmooth.Config(mode="huber")))
-    assert error.path == "losses.tv_smooth.mode"
+    assert error.key_path == "losses.tv_smooth.mode"
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", config=TVSmooth.Config(p=3, mode="l2")))
     assert error.message == "p above 2 needs mode l1"
     error = raises_recipe_error(lambda: registry.create("losses", "tv_smooth", config=SharedMethod.Config()))
-    assert error.path == "losses.tv_smooth"
+    assert error.key_path == "losses.tv_smooth"
     assert "expected a TVSmooth.Config or a mapping of its options" in error.message
 
 
@@ -141,13 +141,13 @@ def test_create_passes_constructor_arguments_and_names_them_for_an_unknown_optio
     assert (method.config, method.channels, method.image_size) == (SharedMethod.Config(width=8), 1, (16, 16))
     assert registry.create("methods", "shared", {"width": 4}, channels=1).config.width == 4
     error = raises_recipe_error(lambda: registry.create("methods", "shared", width=0))
-    assert error.path == "methods.shared.width"
+    assert error.key_path == "methods.shared.width"
     error = raises_recipe_error(lambda: registry.create("methods", "shared", colour=1))
-    assert error.path == "methods.shared.colour"
+    assert error.key_path == "methods.shared.colour"
     assert error.message == ("unknown key 'colour'; accepted keys: width; the constructor of method 'shared' also "
                              "takes channels, image_size")
     error = raises_recipe_error(lambda: registry.create("methods", "shared", {"channels": 1}))  # not a Config key
-    assert error.path == "methods.shared.channels"
+    assert error.key_path == "methods.shared.channels"
 
 
 def test_create_with_an_installed_plugin_fails_as_its_recipe_does(installed):
@@ -156,8 +156,8 @@ def test_create_with_an_installed_plugin_fails_as_its_recipe_does(installed):
     error = raises_recipe_error(lambda: registry.create("losses", "triplet_divs", p=0.5))
     with pytest.raises(RecipeError) as from_recipe:
         parse_recipe(tiny_recipe_data(losses={"triplet_divs": {"p": 0.5}}))
-    assert (error.path, error.message) == (from_recipe.value.path, from_recipe.value.message)
-    assert error.path == "losses.triplet_divs.p"
+    assert (error.key_path, error.message) == (from_recipe.value.key_path, from_recipe.value.message)
+    assert error.key_path == "losses.triplet_divs.p"
     assert registry.create("methods", "mdi", ngf=4, nef=4, ndf=4, n_blocks=0, invariant_blocks=1, channels=1).channels == 1
 
 
@@ -223,7 +223,7 @@ def test_autoload_off_keeps_the_installed_builtins(installed, monkeypatch):
     monkeypatch.setenv(registry.AUTOLOAD_ENV, "1")
     registry.refresh()
     assert {"adversarial", "cycle", "triplet_divs"} <= set(registry.list_names("losses"))
-    assert {"mdi", "cyclegan", "fdn", "identity"} <= set(registry.list_names("methods"))
+    assert {"mdi", "cyclegan", "fdn", "passthrough"} <= set(registry.list_names("methods"))
     assert {"image_folder", "synthetic_shapes"} <= set(registry.list_names("datasets"))
     assert all(dist == "domadapt" for records in registry.describe().values() for _, dist in records)
     assert parse_recipe(tiny_recipe_data()).method.name == "mdi"
@@ -266,9 +266,9 @@ def test_plugins_command_lists_a_broken_plugin_with_its_target(monkeypatch):
 def test_a_plugin_without_config_takes_no_options_as_in_a_recipe():
     # The recipe loader refuses options for a plugin without a Config; create() says the same, where it used to
     # hand the mapping to the constructor, which ignored it.
-    from domadapt.methods.identity import IdentityMethod
+    from domadapt.methods.passthrough import PassthroughMethod
 
-    with registry.temporary("methods", "kit_identity", IdentityMethod):
+    with registry.temporary("methods", "kit_identity", PassthroughMethod):
         with pytest.raises(RecipeError, match="methods.kit_identity: method 'kit_identity' takes no options, got "
                                               "'ngf'"):
             registry.create("methods", "kit_identity", {"ngf": 4})

@@ -383,7 +383,7 @@ def test_ddp_kill_and_resume_equals_the_uninterrupted_ddp_run_per_process(tmp_pa
 
 def test_ddp_runs_an_mdi_recipe_whose_losses_leave_the_generators_unused(tmp_path):
     data = _recipe(epochs=1, decay_epochs=0, batch_size=1, checkpoint_every=100)
-    data["losses"] = {"domain": {"weight": 1.0}, "triplet_divs": {"weight": 0.1}}  # neither reads G_A or G_B
+    data["losses"] = {"domain": {"weight": 1.0}, "triplet_divs": {"weight": 0.1}}  # neither reads G_IA or G_IB
     recipe_file = _write(tmp_path, data)
     res = subprocess.run(_torchrun(recipe_file, tmp_path / "run"), env=ENV, capture_output=True, text=True,
                          timeout=300)

@@ -62,7 +62,7 @@ def nearest_mean_task():
 
 
 def _base(tmp_path, **sections):
-    data = tiny_recipe_data(method={"name": "identity"}, losses={}, task={"name": "nearest_mean"}, **sections)
+    data = tiny_recipe_data(method={"name": "passthrough"}, losses={}, task={"name": "nearest_mean"}, **sections)
     path = tmp_path / "recipes" / "base.yaml"
     path.parent.mkdir(exist_ok=True)
     path.write_text(yaml.safe_dump(data))
@@ -217,16 +217,16 @@ def test_a_failing_variant_is_reported_and_the_others_still_run(tmp_path):
 
 
 def test_mapping_overrides_replace_whole_values(tmp_path):
-    assert variant_overrides({"losses": {}, "method": {"name": "identity"}, "train.lr": 2e-4}) == [
-        "losses={}", "method={name: identity}", "train.lr=0.0002"]
+    assert variant_overrides({"losses": {}, "method": {"name": "passthrough"}, "train.lr": 2e-4}) == [
+        "losses={}", "method={name: passthrough}", "train.lr=0.0002"]
     path = tmp_path / "recipes" / "base.yaml"
     path.parent.mkdir()
     path.write_text(yaml.safe_dump(tiny_recipe_data(task={"name": "nearest_mean"})))  # MDI with five losses
     body = {"name": "s", "recipe": "../recipes/base.yaml", "set": ["train.epochs=1", "train.decay_epochs=0"],
-            "variants": {"raw": {"set": {"method": {"name": "identity"}, "losses": {}}}, "mdi": {}}}
+            "variants": {"raw": {"set": {"method": {"name": "passthrough"}, "losses": {}}}, "mdi": {}}}
     study = load_study(_study(tmp_path, body))
     raw, mdi = (v.recipes[0] for v in study.variants)
-    assert (raw.method.name, raw.losses, raw.train.epochs) == ("identity", [], 1)
+    assert (raw.method.name, raw.losses, raw.train.epochs) == ("passthrough", [], 1)
     assert (mdi.method.name, len(mdi.losses), mdi.method.config.ngf, mdi.train.epochs) == ("mdi", 5, 4, 1)
 
 

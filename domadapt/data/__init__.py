@@ -1,5 +1,5 @@
-"""Data sources (plugins in ``domadapt.datasets``) and the unaligned, augmented sampling of two domains."""
+"""Datasets (plugins in ``domadapt.datasets``) and the unaligned, augmented sampling of two domains."""
 
-from .base import DataSource, TensorImages
+from .base import DomainDataset, TensorImages
 
-__all__ = ["DataSource", "TensorImages"]
+__all__ = ["DomainDataset", "TensorImages"]

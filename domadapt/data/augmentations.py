@@ -59,9 +59,12 @@ class Transform:
 
     Class attributes:
         Config: the dataclass of the transform's options (``None``: it takes none).
+        former_names: names the plugin had before a rename; a recipe that uses one still resolves to it, with a
+            one-line deprecation message.
     """
 
     Config: ClassVar[type | None] = None
+    former_names: ClassVar[tuple[str, ...]] = ()  # names before a rename (registry.current_name)
 
     def __init__(self, config: Any = None):
         self.config = config if config is not None or self.Config is None else self.Config()

@@ -1,7 +1,7 @@
 """The data-source contract.
 
-A data source is a plugin in the ``domadapt.datasets`` group. A recipe names one per domain (``data.source`` is
-domain A, ``data.target`` domain B). :meth:`DataSource.load` returns a ``torch.utils.data.Dataset`` for a split
+A dataset is a plugin in the ``domadapt.datasets`` group. A recipe names one per domain (``data.source`` is
+domain A, ``data.target`` domain B). :meth:`DomainDataset.load` returns a ``torch.utils.data.Dataset`` for a split
 whose items are ``(image, target)``: ``image`` a float tensor (C, H, W) with values in [0, 1] (read by its mode:
 :mod:`domadapt.data.imageio`), ``target`` whatever the source's task needs — an int class id (``-1`` where the
 source has no labels), a mask tensor, or a dict of metadata such as ``{"position": [east, north], "frame": i,
@@ -10,7 +10,7 @@ invariance learner ignores them. A dataset may also offer ``target(i)``, the ``i
 image, which tasks use to read every position or label of a pass cheaply. Sources that fit in memory return
 :class:`TensorImages`.
 
-Every source says what it is in :attr:`DataSource.description`; a stand-in or synthetic dataset is named as such.
+Every source says what it is in :attr:`DomainDataset.description`; a stand-in or synthetic dataset is named as such.
 """
 
 from __future__ import annotations
@@ -20,10 +20,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import torch
 from torch.utils.data import Dataset
 
+from ..errors import renamed_attribute
+
 if TYPE_CHECKING:
     import pathlib
 
-__all__ = ["DataSource", "TensorImages", "SPLITS"]
+__all__ = ["DomainDataset", "TensorImages", "SPLITS"]
 
 SPLITS = ("train", "test")
 
@@ -58,8 +60,8 @@ class TensorImages(Dataset):
         return imgs, self.labels
 
 
-class DataSource:
-    """Base class of the data sources.
+class DomainDataset:
+    """Base class of the datasets.
 
     Subclasses set ``Config`` (a dataclass of options, e.g. ``root``), ``description`` and ``num_classes``, and
     implement :meth:`load`.
@@ -69,6 +71,8 @@ class DataSource:
 
     Class attributes:
         Config: the dataclass of the source's options (``None``: it takes none).
+        former_names: names the plugin had before a rename; a recipe that uses one still resolves to it, with a
+            one-line deprecation message.
         description: one line saying what the data are (``domadapt plugins`` shows it; a stand-in says so).
         num_classes: the number of classes of its targets, for a classification source (else ``None``).
         class_names: the classes' names, in class-id order (else ``None``).
@@ -76,6 +80,7 @@ class DataSource:
     """
 
     Config: ClassVar[type | None] = None
+    former_names: ClassVar[tuple[str, ...]] = ()  # names before a rename (registry.current_name)
     description: ClassVar[str] = ""
     num_classes: ClassVar[int | None] = None
     class_names: ClassVar[tuple[str, ...] | None] = None
@@ -103,3 +108,9 @@ def check_split(split: str, where: str, splits: tuple[str, ...] = SPLITS) -> str
     if split not in splits:
         raise ValueError(f"unknown split {split!r} for {where}; expected one of {', '.join(splits)}")
     return split
+
+_RENAMED = {"DataSource": "DomainDataset"}  # old name -> new name; the old one still imports, with a message
+
+
+def __getattr__(name: str):
+    return renamed_attribute(__name__, globals(), _RENAMED, name)

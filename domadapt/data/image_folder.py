@@ -15,7 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from ..errors import DataError
-from .base import DataSource, check_split
+from .base import DomainDataset, check_split
 from .imageio import DepthNorm, read_image
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
@@ -39,7 +39,7 @@ class ImageFiles(Dataset):
         return read_image(self.paths[i], self.depth), -1
 
 
-class ImageFolderSource(DataSource):
+class ImageFolderDataset(DomainDataset):
     """Unlabelled images of one domain from a folder per split."""
 
     description = "images from a local folder"

@@ -6,7 +6,7 @@ same for A. ``mode: lsgan`` (the CycleGAN default) uses least squares against ta
 fakes being called real; each discriminator minimises ``0.5 * (loss(real) + loss(fake))``, its fakes drawn from an
 image pool of the last ``pool_size`` translations (Shrivastava et al. 2017), as in the official code.
 
-``identity_fakes`` (default 0) reproduces the released MDII code: the identity outputs ``x_aa = G_A(M(X_A))`` are
+``identity_fakes`` (default 0) reproduces the released MDII code: the identity outputs ``x_aa = G_IA(M(X_A))`` are
 also fed to the discriminator of their domain as fakes, and the generators are pushed to make them look real with
 that weight (the released code uses 0.5, inside its halved encoder terms).
 """

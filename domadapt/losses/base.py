@@ -32,11 +32,14 @@ class ConstraintLoss(nn.Module):
     Class attributes:
         needs: the names of the context tensors the loss reads (see :meth:`needs_for`).
         Config: the dataclass of the loss's options (``None``: it takes none).
+        former_names: names the plugin had before a rename; a recipe that uses one still resolves to it, with a
+            one-line deprecation message.
         uses_discriminators: whether the loss trains discriminators (:meth:`discriminator_loss`).
     """
 
     needs: ClassVar[tuple[str, ...]] = ()
     Config: ClassVar[type | None] = None
+    former_names: ClassVar[tuple[str, ...]] = ()  # names before a rename (registry.current_name)
     uses_discriminators: ClassVar[bool] = False
 
     def __init__(self, config: Any = None):
@@ -50,10 +53,10 @@ class ConstraintLoss(nn.Module):
         return cls.needs
 
     @classmethod
-    def check_config(cls, config: Any, path: str, source: str | None = None) -> None:
+    def check_config(cls, config: Any, key_path: str, origin: str | None = None) -> None:
         """Check the loss's options beyond their types when a recipe is loaded (for example that pretrained
-        weights are at hand), raising ``RecipeError`` at ``path`` (the loss's key path) of ``source`` (the recipe
-        file). Default: nothing."""
+        weights are at hand), raising ``RecipeError`` at ``key_path`` (the loss's key path) of ``origin`` (the
+        recipe file). Default: nothing."""
 
     @classmethod
     def check_train(cls, train: Any) -> None:

@@ -1,6 +1,6 @@
 """Cyclic consistency, Eq. (2) of MDI (Han et al., ICRA 2020) and of CycleGAN (Zhu et al., ICCV 2017).
 
-``L_cycle(A) = || G_A(M(G_B(M(X_A)))) - X_A ||_1``: an image translated to the other domain and back must come back
+``L_cycle(A) = || G_IA(M(G_IB(M(X_A)))) - X_A ||_1``: an image translated to the other domain and back must come back
 unchanged. For plain CycleGAN the same tensors are ``G_BA(G_AB(X_A))``. The L1 norm is averaged over pixels, as in
 the official code; CycleGAN's weight is 10 (``lambda_A = lambda_B = 10``).
 """

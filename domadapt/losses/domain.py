@@ -1,6 +1,6 @@
 """Domain consistency, Eq. (3) of MDI (Han et al., ICRA 2020).
 
-``L_domain(A) = || M(G_B(M(X_A))) - M(X_A) ||_1 = || Y_AB - Y_A ||_1``: an image and its translation into the other
+``L_domain(A) = || M(G_IB(M(X_A))) - M(X_A) ||_1 = || Y_AB - Y_A ||_1``: an image and its translation into the other
 domain must give the same invariant image, so the invariant image keeps only what both domains show. Averaged over
 pixels (the released MDII code's ``L1Loss``).
 """

@@ -8,7 +8,7 @@
 * ``place_domain``: ``D_place`` sees two place codes of one domain (real) and two of different domains (fake). Each
   batch is split in halves: real pairs are (A first half, A second half) and (B first half, B second half); fake
   pairs (A first half, B second half) and (B first half, A second half), so each code appears once in each role.
-  ``fakes: reference`` takes the reference code's fakes instead, (A first half, B first half) and (B first half,
+  ``fakes: released`` takes the released code's fakes instead, (A first half, B first half) and (B first half,
   A second half), in which B's first half appears twice and B's second half never.
 
 Adversarial terms are LSGAN by default (``mode: lsgan``; ``vanilla``: the non-saturating cross-entropy). The
@@ -37,6 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from ..config import bounded
+from ..errors import deprecated
 from .adversarial import gan_loss
 from .base import ConstraintLoss
 
@@ -176,10 +177,16 @@ class PlaceDomainLoss(_CodeAdversarialLoss):
         """Options of ``place_domain``.
 
         Attributes:
-            fakes: the fake pairs: ``paper`` (each code once in each role) or ``reference`` (the code's pairs).
+            fakes: the fake pairs: ``paper`` (each code once in each role) or ``released`` (the released code's
+                pairs); ``reference`` is the deprecated name of ``released``.
         """
 
-        fakes: Literal["paper", "reference"] = "paper"
+        fakes: Literal["paper", "released", "reference"] = "paper"
+
+        def check(self) -> None:
+            if self.fakes == "reference":
+                deprecated("place_domain: fakes 'reference' is now called 'released'")
+                self.fakes = "released"
 
     @staticmethod
     def check_train(train) -> None:

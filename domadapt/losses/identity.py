@@ -1,7 +1,7 @@
 """Identity mapping loss, the official CycleGAN option (Zhu et al., Sec. 5.2; Taigman et al. 2017).
 
 The generator into a domain, fed that domain's own image (for MDI: its own invariant image), should return it:
-``|| G_A(M(X_A)) - X_A ||_1`` (MDI) or ``|| G_BA(X_A) - X_A ||_1`` (CycleGAN). The official CycleGAN code weighs it
+``|| G_IA(M(X_A)) - X_A ||_1`` (MDI) or ``|| G_BA(X_A) - X_A ||_1`` (CycleGAN). The official CycleGAN code weighs it
 ``lambda_identity * lambda_cycle`` (0.5 * 10 = 5); the MDI paper does not use it, the released MDII code does, at 5.
 """
 

@@ -106,14 +106,15 @@ class PerceptualLoss(ConstraintLoss):
     # --- building ---------------------------------------------------------------------------------------------
 
     @classmethod
-    def check_config(cls, config: Any, path: str = _KEY, source: str | None = None) -> None:
-        """Called when the recipe is loaded (``path`` is the loss's key there): the backbone exists, the levels are
-        in range and the weights are at hand, so a recipe that cannot build its loss stops before any run starts."""
+    def check_config(cls, config: Any, key_path: str = _KEY, origin: str | None = None) -> None:
+        """Called when the recipe is loaded (``key_path`` is the loss's key there): the backbone exists, the levels
+        are in range and the weights are at hand, so a recipe that cannot build its loss stops before any run
+        starts."""
         try:
-            cls._check_backbone(config, path)
-            cls._weights_file(config, path)
+            cls._check_backbone(config, key_path)
+            cls._weights_file(config, key_path)
         except RecipeError as exc:
-            raise RecipeError(exc.message, exc.path, source) from None
+            raise RecipeError(exc.message, exc.key_path, origin) from None
 
     @staticmethod
     def _check_backbone(cfg: Any, key: str = _KEY) -> int:

@@ -33,6 +33,7 @@ non-negative), so every method should declare.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import math
@@ -44,6 +45,7 @@ import torch
 from torch import nn
 
 from ..data.transforms import size_hw
+from ..errors import adopt_renamed_hooks, deprecated
 
 __all__ = ["Context", "TranslationContext", "net_output", "item_of", "Method", "Domain", "DOMAINS", "ValueRange",
            "MODEL_RANGE", "NONNEGATIVE", "UNBOUNDED", "VisualRow", "check_value_range", "input_labels"]
@@ -60,7 +62,7 @@ UNBOUNDED = "unbounded"
 
 def net_output(net: str, batch: str, doc: str) -> functools.cached_property:
     """A context tensor ``method.<net>(<batch>)``, computed when a loss first reads it: a ``cached_property``
-    whose docstring is ``doc`` (the tensor's description in docs/reference.md)."""
+    whose docstring is ``doc`` (the tensor's description in docs/catalog.md)."""
 
     def compute(ctx: Any) -> torch.Tensor:
         return getattr(ctx.method, net)(getattr(ctx, batch))
@@ -192,10 +194,14 @@ class Method(nn.Module):
 
     Class attributes:
         Config: the dataclass of the method's options (``None``: it takes none).
+        former_names: names the plugin had before a rename; a recipe that uses one still resolves to it, with a
+            one-line deprecation message.
+        renamed_nets: old net name -> new, for nets renamed since checkpoints were written; a state dict that
+            uses an old name loads, with a deprecation message.
         Context: the dataclass of one training step's lazy tensors; its fields and cached properties are what
             the method ``produces`` for losses.
         trainable: whether there are nets to train (``False``: the recipe may name no losses and ``fit`` skips
-            training, as for ``identity``).
+            training, as for ``passthrough``).
         domain_count: how many domains the method takes, (at least, at most); ``None`` for no upper bound.
         output_range: the range of :meth:`encode`'s output (see the module docstring); ``None`` makes ``extract``
             guess it from each output's values.
@@ -203,6 +209,8 @@ class Method(nn.Module):
     """
 
     Config: ClassVar[type | None] = None
+    former_names: ClassVar[tuple[str, ...]] = ()  # names before a rename (registry.current_name)
+    renamed_nets: ClassVar[dict[str, str]] = {}  # old net name -> new, for checkpoints written before a rename
     Context: ClassVar[type[Context]] = Context
     trainable: ClassVar[bool] = True
     # How many domains the method takes: (at least, at most); ``None`` for no upper bound.
@@ -246,8 +254,31 @@ class Method(nn.Module):
         return cls.Context.tensor_names()
 
     @classmethod
-    def check_data(cls, data: Any, config: Any) -> None:
-        """Reject image sizes the nets cannot take (raise ``ValueError`` saying why); called at recipe load."""
+    def check_image_size(cls, data: Any, config: Any) -> None:
+        """Reject image sizes the nets cannot take (raise ``ValueError`` saying why); called at recipe load.
+        (Formerly ``check_data``, which a subclass may still define, with a deprecation message.)"""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        adopt_renamed_hooks(cls, {"check_data": "check_image_size"})
+
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """As :meth:`torch.nn.Module.load_state_dict`; keys under a net's old name (:attr:`renamed_nets`) load
+        into the net of the new name, with a deprecation message."""
+        renamed = type(self).renamed_nets
+        old = sorted({k.split(".", 1)[0] for k in state_dict} & set(renamed))
+        if old:
+            deprecated(f"{type(self).__name__}: the state dict names nets {', '.join(old)}, now "
+                       f"{', '.join(renamed[k] for k in old)}")
+            def new_key(key: str) -> str:
+                head, dot, rest = key.partition(".")
+                return renamed.get(head, head) + dot + rest
+
+            metadata = getattr(state_dict, "_metadata", None)  # per-module versions: renamed alike
+            state_dict = collections.OrderedDict((new_key(k), v) for k, v in state_dict.items())
+            if metadata is not None:
+                state_dict._metadata = type(metadata)((new_key(k), v) for k, v in metadata.items())
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def context(self, x_a: torch.Tensor, x_b: torch.Tensor, domains: tuple[str, str] = ("A", "B")) -> Context:
         """The lazy context of one training step on a batch of each domain of the step's pair."""

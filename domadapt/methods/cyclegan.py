@@ -72,7 +72,7 @@ class CycleGANMethod(Method):
             set_checkpointing(net, c.checkpoint)
 
     @classmethod
-    def check_data(cls, data, config):
+    def check_image_size(cls, data, config):
         check_gan_image_size(data.image_size, config.n_layers_d)
 
     def generator_nets(self):

@@ -160,7 +160,7 @@ class FDNMethod(Method):
             self.D_place = StandardisedPairs(self.D_place)
 
     @classmethod
-    def check_data(cls, data, config):
+    def check_image_size(cls, data, config):
         h, w = size_hw(data.image_size)
         if config.arch == "pr" and (h % 128 or w % 128):
             raise ValueError(f"image_size {data.image_size}: the 'pr' nets need height and width in multiples of "

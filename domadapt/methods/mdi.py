@@ -1,9 +1,9 @@
 """MDI: the multispectral domain invariant model of Han, Hwang, Kim and Choi (ICRA 2020), on CycleGAN.
 
 One invariant model ``M`` (shared by both domains) maps an image to a 1-channel invariant image ``Y = M(X)``; the
-generator of each domain maps an invariant image back to an image of that domain (``G_A``, ``G_B``; the paper's
-notation: ``G_B`` *produces* domain B). The translation of ``X_A`` into B is ``X_AB = G_B(M(X_A))``, and
-``Y_AB = M(X_AB)``. The full objective, Eq. (6), is
+generator of each domain maps an invariant image back to an image of that domain: ``G_IA`` maps the invariant
+image I to domain A and ``G_IB`` to B (the paper's ``G_A`` and ``G_B``; named as CycleGAN's ``G_AB`` maps A to
+B). The translation of ``X_A`` into B is ``X_AB = G_IB(M(X_A))``, and ``Y_AB = M(X_AB)``. The full objective, Eq. (6), is
 ``L_adv + L_cycle + lambda_0 L_domain + lambda_1 L_disc + lambda_2 L_divs`` (lambdas 1, 0.1, 0.1), each term for
 both directions; which terms are used, and their weights, is the recipe's ``losses``.
 
@@ -30,7 +30,7 @@ from .base import (MODEL_RANGE, NONNEGATIVE, Method, TranslationContext, VisualR
 @dataclass(eq=False)
 class MDIContext(TranslationContext):
     """Tensors of one MDI step, in the paper's notation (lower case): ``y_a = M(x_a)`` with halfway feature
-    ``f_a``; ``x_ab = G_B(y_a)``; ``y_ab, f_ab = M(x_ab)``; ``x_aba = G_A(y_ab)``; identity ``x_aa = G_A(y_a)``."""
+    ``f_a``; ``x_ab = G_IB(y_a)``; ``y_ab, f_ab = M(x_ab)``; ``x_aba = G_IA(y_ab)``; identity ``x_aa = G_IA(y_a)``."""
 
     def _invariant_pair(self, first: torch.Tensor, second: torch.Tensor) -> tuple[torch.Tensor, ...]:
         M = self.method.M
@@ -61,9 +61,9 @@ class MDIContext(TranslationContext):
 
     f_b = item_of("_real", 3, "The halfway feature of ``x_b`` (the output of ``M_L``).")
 
-    x_ab = net_output("G_B", "y_a", "``G_B(y_a)``: the first batch translated into domain B.")
+    x_ab = net_output("G_IB", "y_a", "``G_IB(y_a)``: the first batch translated into domain B.")
 
-    x_ba = net_output("G_A", "y_b", "``G_A(y_b)``: the second batch translated into domain A.")
+    x_ba = net_output("G_IA", "y_b", "``G_IA(y_b)``: the second batch translated into domain A.")
 
     y_ab = item_of("_fake", 0, "``M(x_ab)``: the invariant image of the first batch's translation into B.")
 
@@ -71,16 +71,16 @@ class MDIContext(TranslationContext):
 
     f_ab = item_of("_fake", 2, "The halfway feature of ``x_ab``.")
     f_ba = item_of("_fake", 3, "The halfway feature of ``x_ba``.")
-    x_aba = net_output("G_A", "y_ab", "``G_A(y_ab)``: the first batch translated into B and back into A (the cycle, "
+    x_aba = net_output("G_IA", "y_ab", "``G_IA(y_ab)``: the first batch translated into B and back into A (the cycle, "
                                       "Eq. 2).")
 
-    x_bab = net_output("G_B", "y_ba", "``G_B(y_ba)``: the second batch translated into A and back into B (the cycle, "
+    x_bab = net_output("G_IB", "y_ba", "``G_IB(y_ba)``: the second batch translated into A and back into B (the cycle, "
                                       "Eq. 2).")
 
-    x_aa = net_output("G_A", "y_a", "``G_A(y_a)``: the first batch regenerated in its own domain from its invariant "
+    x_aa = net_output("G_IA", "y_a", "``G_IA(y_a)``: the first batch regenerated in its own domain from its invariant "
                                     "image (identity mapping).")
 
-    x_bb = net_output("G_B", "y_b", "``G_B(y_b)``: the second batch regenerated in its own domain from its invariant "
+    x_bb = net_output("G_IB", "y_b", "``G_IB(y_b)``: the second batch regenerated in its own domain from its invariant "
                                     "image.")
 
 
@@ -123,25 +123,27 @@ class MDIMethod(Method):
         """Nets a few channels wide, for the conformance kit."""
         return {"ngf": 4, "nef": 4, "ndf": 4, "n_blocks": 1, "invariant_blocks": 1, "n_layers_d": 1}
 
+    renamed_nets = {"G_A": "G_IA", "G_B": "G_IB"}  # the names of checkpoints written before the rename
+
     def __init__(self, config=None, channels: int = 3):
         super().__init__(config, channels)
         c = self.config
         self.M = InvariantModel(channels, c.invariant_channels, c.nef, c.invariant_blocks, norm=c.norm,
                                 use_dropout=c.invariant_dropout)
-        self.G_A = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
-        self.G_B = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.G_IA = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
+        self.G_IB = ResnetGenerator(c.invariant_channels, channels, c.ngf, norm=c.norm, n_blocks=c.n_blocks)
         self.D_A = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
         self.D_B = NLayerDiscriminator(channels, c.ndf, c.n_layers_d, norm=c.norm)
-        for net in (self.M, self.G_A, self.G_B, self.D_A, self.D_B):
+        for net in (self.M, self.G_IA, self.G_IB, self.D_A, self.D_B):
             init_weights(net, "normal", c.init_gain)
             set_checkpointing(net, c.checkpoint)
 
     @classmethod
-    def check_data(cls, data, config):
+    def check_image_size(cls, data, config):
         check_gan_image_size(data.image_size, config.n_layers_d)
 
     def generator_nets(self):
-        return {"M": self.M, "G_A": self.G_A, "G_B": self.G_B}
+        return {"M": self.M, "G_IA": self.G_IA, "G_IB": self.G_IB}
 
     def discriminator_nets(self):
         return {"D_A": self.D_A, "D_B": self.D_B}

@@ -1,4 +1,4 @@
-"""Recipes: one YAML file that names a data source per domain, a method, its constraint losses and a task.
+"""Recipes: one YAML file that names a dataset per domain, a method, its constraint losses and a task.
 
 A recipe is read with ``yaml.safe_load``, dotted overrides (``train.epochs=2``) are applied to the plain data, and
 the result is built into typed objects. Every plugin a recipe names is resolved through the registry and its own

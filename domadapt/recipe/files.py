@@ -106,7 +106,7 @@ def _parse_value(text: str) -> Any:
         return text
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "--set") -> dict[str, Any]:
+def apply_overrides(data: dict[str, Any], overrides: list[str], origin: str = "--set") -> dict[str, Any]:
     """Apply ``key.path=value`` overrides (values parsed as YAML) to a copy of plain recipe data.
 
     Raises:
@@ -115,11 +115,11 @@ def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "-
     data = copy.deepcopy(data)
     for item in overrides:
         if "=" not in item:
-            raise RecipeError(f"override {show(item)} is not of the form key.path=value", "", source)
+            raise RecipeError(f"override {show(item)} is not of the form key.path=value", "", origin)
         key, text = item.split("=", 1)
         parts = key.strip().split(".")
         if not all(parts):
-            raise RecipeError(f"override {show(item)} has an empty key", "", source)
+            raise RecipeError(f"override {show(item)} has an empty key", "", origin)
         node = data
         for i, part in enumerate(parts[:-1]):
             child = node.get(part)
@@ -127,7 +127,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "-
                 child = node[part] = {}
             if not isinstance(child, dict):
                 raise RecipeError(f"cannot set {show(key)}: {'.'.join(parts[:i + 1])} is {show(child)}, not a mapping",
-                                  key, source)
+                                  key, origin)
             node = child
         node[parts[-1]] = _parse_value(text)
     return data
@@ -191,7 +191,7 @@ def read_recipe_file(path: str | Path, what: str = "recipe") -> dict[str, Any]:
 def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
     """Read, override and validate a recipe file."""
     data = apply_overrides(read_recipe_file(path), overrides or [])
-    return parse_recipe(data, source=str(path))
+    return parse_recipe(data, origin=str(path))
 
 
 def dump_recipe(recipe: Recipe) -> str:

@@ -15,8 +15,8 @@ class DataConfig:
     """Where the domains come from and how training images are prepared.
 
     Two spellings name the domains. The two-domain one: ``source`` is domain A (labelled for the task) and
-    ``target`` domain B, each a data source (a mapping with ``name``). The general one: ``domains``, a mapping of
-    domain names to data sources (or a list of sources, named ``A``, ``B``, ``C``, ...), for methods that take any
+    ``target`` domain B, each a dataset (a mapping with ``name``). The general one: ``domains``, a mapping of
+    domain names to datasets (or a list of sources, named ``A``, ``B``, ``C``, ...), for methods that take any
     number of domains; then ``source`` and ``target`` may name the domains the task uses as its source and target
     (default: the first two).
 
@@ -182,7 +182,7 @@ class LossSpec(PluginSpec):
 
 @dataclass
 class DomainSpec(PluginSpec):
-    """A resolved domain: its ``domain`` name in the recipe and its data source (``name``, ``cls``, ``config``)."""
+    """A resolved domain: its ``domain`` name in the recipe and its dataset (``name``, ``cls``, ``config``)."""
 
     domain: str = ""
 

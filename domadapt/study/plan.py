@@ -58,7 +58,7 @@ def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:
     # Compared with every default filled in, so a recipe saved before an option existed (at its default) is the
     # same recipe; as plain YAML data where the saved one no longer parses (a plugin that is not installed).
     try:
-        saved = parse_recipe(saved, source=str(saved_path)).to_dict()
+        saved = parse_recipe(saved, origin=str(saved_path)).to_dict()
     except (RecipeError, PluginError):
         pass
     changed = differences(yaml.safe_load(yaml.safe_dump(saved, sort_keys=False)), yaml.safe_load(dump_recipe(recipe)))

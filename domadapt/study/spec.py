@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-from ..config import bounded, build, key_path, show
+from ..config import bounded, build, join_key, show
 from ..errors import RecipeError
 from ..recipe import Recipe, apply_overrides, parse_recipe, read_recipe_file
 
@@ -101,10 +101,10 @@ def variant_overrides(overrides: list[str] | dict[str, Any]) -> list[str]:
     return out
 
 
-def _check_name(value: str, path: str, source: str, what: str) -> None:
+def _check_name(value: str, key_path: str, origin: str, what: str) -> None:
     if not _NAME.match(value):
         raise RecipeError(f"{what} {show(value)} cannot be a folder name; use letters, digits and _ . + - "
-                          f"(starting with a letter or digit)", path, source)
+                          f"(starting with a letter or digit)", key_path, origin)
 
 
 def load_study(path: str | Path, seeds: list[int] | None = None) -> Study:
@@ -149,7 +149,7 @@ def load_study(path: str | Path, seeds: list[int] | None = None) -> Study:
         raise RecipeError(f"seeds {raw.seeds} name a seed twice", seeds_path, src)
     variants, labels = [], {}
     for name, spec in raw.variants.items():
-        key = key_path("variants", name)
+        key = join_key("variants", name)
         _check_name(name, key, src, "variant name")
         label = spec.label if spec.label is not None else name
         if label in labels:
@@ -159,7 +159,7 @@ def load_study(path: str | Path, seeds: list[int] | None = None) -> Study:
         data = apply_overrides(base, variant_overrides(spec.set), f"{src}: {key}.set")
         recipes = {}
         for seed in raw.seeds:
-            recipe = parse_recipe({**data, "seed": seed}, source=f"{recipe_path} (variant {name} of {src})")
+            recipe = parse_recipe({**data, "seed": seed}, origin=f"{recipe_path} (variant {name} of {src})")
             if recipe.task is None:
                 raise RecipeError("the resolved recipe names no task, so its runs give no table row; add a "
                                   "'task' section to the recipe or to the variant's set", f"{key}.set", src)

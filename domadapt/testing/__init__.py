@@ -1,4 +1,4 @@
-"""The testing kit for domadapt and its plugins: the conformance checks, a generated two-domain data source and
+"""The testing kit for domadapt and its plugins: the conformance checks, a generated two-domain dataset and
 tiny recipes.
 
 * :func:`check_method`, :func:`check_loss`, :func:`check_dataset`, :func:`check_task` and
@@ -25,17 +25,18 @@ import torch
 import torch.nn.functional as F
 
 from ..config import bounded
-from ..data.base import DataSource, TensorImages, check_split
+from ..data.base import DomainDataset, TensorImages, check_split
+from ..errors import renamed_attribute
 from ..examples import tiny_recipe_data
-from .conformance import (ConformanceError, ConformanceReport, check_dataset, check_loss, check_method, check_task,
+from .conformance import (ConformanceError, ConformanceResult, check_dataset, check_loss, check_method, check_task,
                           check_transform)
 
 __all__ = ["SyntheticShapes", "tiny_recipe_data", "report_figure_size", "saved_task_result", "ddp_fit_command",
            "ddp_fit", "DDP_ENV", "check_method", "check_loss", "check_dataset", "check_task", "check_transform",
-           "ConformanceError", "ConformanceReport"]
+           "ConformanceError", "ConformanceResult"]
 
 
-class SyntheticShapes(DataSource):
+class SyntheticShapes(DomainDataset):
     """Generated squares and discs; domain ``B`` is inverted and blurred (a synthetic stand-in, not real data)."""
 
     description = "generated squares and discs (synthetic; domain B inverted and blurred)"
@@ -126,3 +127,10 @@ def report_figure_size(figure: Any) -> tuple[int, int]:
     with Image.open(io.BytesIO(data)) as im:
         assert im.format == "PNG", f"{figure.caption!r} is {im.format}, not PNG"
         return im.size
+
+# Old name -> new name; the old one still imports, with a message.
+_RENAMED = {"DataSource": "DomainDataset", "ConformanceReport": "ConformanceResult"}
+
+
+def __getattr__(name: str):
+    return renamed_attribute(__name__, globals(), _RENAMED, name)

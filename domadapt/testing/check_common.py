@@ -18,7 +18,7 @@ from torch import nn
 
 # The option every check adds to a plugin's config to see it refused at its key path.
 UNKNOWN_KEY = "conformance_unknown_key"
-# Image sizes tried, smallest first, when a method's check is not given one (its ``check_data`` decides).
+# Image sizes tried, smallest first, when a method's check is not given one (its ``check_image_size`` decides).
 IMAGE_SIZES = (16, 28, 32, 64, 128, 256)
 _INPUTS = ("x_a", "x_b")
 
@@ -28,7 +28,7 @@ class ConformanceError(AssertionError):
 
 
 @dataclass
-class ConformanceReport:
+class ConformanceResult:
     """What a check verified: ``kind`` and ``name`` of the plugin and one line per contract checked."""
 
     kind: str
@@ -42,17 +42,17 @@ class ConformanceReport:
 
 class _Check:
     def __init__(self, kind: str, name: str):
-        self.report = ConformanceReport(kind, name)
+        self.result = ConformanceResult(kind, name)
 
     def fail(self, message: str) -> None:
-        raise ConformanceError(f"{self.report.kind} {self.report.name!r}: {message}")
+        raise ConformanceError(f"{self.result.kind} {self.result.name!r}: {message}")
 
     def require(self, condition: Any, message: str) -> None:
         if not condition:
             self.fail(message)
 
     def passed(self, what: str) -> None:
-        self.report.checked.append(what)
+        self.result.checked.append(what)
 
 
 # ---------------------------------------------------------------------------------------------------------- helpers
@@ -103,8 +103,8 @@ def _refuses_unknown_key(check: _Check, build: Callable[[dict[str, Any]], Any], 
     try:
         build({**options, UNKNOWN_KEY: 1})
     except RecipeError as exc:
-        check.require(str(exc.path or "").endswith(UNKNOWN_KEY) or UNKNOWN_KEY in exc.message,
-                      f"an unknown option was refused at {exc.path!r} without naming it ({where}.{UNKNOWN_KEY})")
+        check.require(str(exc.key_path or "").endswith(UNKNOWN_KEY) or UNKNOWN_KEY in exc.message,
+                      f"an unknown option was refused at {exc.key_path!r} without naming it ({where}.{UNKNOWN_KEY})")
     except DomadaptError as exc:
         check.require(UNKNOWN_KEY in str(exc), f"an unknown option was refused without naming it: {exc}")
     except Exception as exc:  # noqa: BLE001 - the contract is a DomadaptError
@@ -160,7 +160,7 @@ def _tiny_recipe(check: _Check, method: str, method_options: dict[str, Any], cha
         try:
             return parse_recipe(_recipe_data(method, method_options, size, channels, losses))
         except RecipeError as exc:
-            if exc.path and not str(exc.path).startswith(("data", "method")):
+            if exc.key_path and not str(exc.key_path).startswith(("data", "method")):
                 check.fail(f"its tiny recipe is refused: {exc}")
             problems.append(f"{size}: {exc}")
     check.fail(f"method {method!r} with options {method_options!r} accepts none of the image sizes tried "

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from ..data.transforms import size_hw
-from .check_common import (_INPUTS, ConformanceReport, _Check, _create, _example, _finite, _grad_nets, _input_batch,
+from .check_common import (_INPUTS, ConformanceResult, _Check, _create, _example, _finite, _grad_nets, _input_batch,
                            _nets, _refuses_unknown_key, _same, _tiny_recipe, _weights_only_round_trip, _workdir,
                            _zero_grads)
 
@@ -54,7 +54,7 @@ def _terms(check: _Check, terms: Any, what: str) -> dict[str, torch.Tensor]:
 
 def check_loss(name: str, options: dict[str, Any] | None = None, *, method: str | None = None,
                method_options: dict[str, Any] | None = None, workdir: str | Path | None = None,
-               channels: int = 3, image_size: int | None = None) -> ConformanceReport:
+               channels: int = 3, image_size: int | None = None) -> ConformanceResult:
     """Checks the registered constraint loss ``name`` (see :mod:`domadapt.testing.conformance`) under ``method``
     (default: the first registered method that produces what it needs) with ``method_options`` (default: the
     method's ``conformance_example``)."""
@@ -153,4 +153,4 @@ def check_loss(name: str, options: dict[str, Any] | None = None, *, method: str 
                           f"a run interrupted at step 2 and resumed ends with a different {key!r} than the "
                           "uninterrupted run")
         check.passed("a run interrupted and resumed ends exactly where the uninterrupted run does")
-    return check.report
+    return check.result

@@ -10,13 +10,13 @@ from typing import Any
 import torch
 
 from ..data.transforms import size_hw
-from .check_common import (_INPUTS, ConformanceReport, _Check, _create, _example, _finite, _grad_nets, _input_batch,
+from .check_common import (_INPUTS, ConformanceResult, _Check, _create, _example, _finite, _grad_nets, _input_batch,
                            _nets, _refuses_unknown_key, _same, _tiny_recipe, _weights_only_round_trip, _workdir,
                            _zero_grads)
 
 
 def check_method(name: str, options: dict[str, Any] | None = None, *, workdir: str | Path | None = None,
-                 channels: int = 3, image_size: int | None = None, batch: int = 2) -> ConformanceReport:
+                 channels: int = 3, image_size: int | None = None, batch: int = 2) -> ConformanceResult:
     """Checks the registered method ``name`` (see :mod:`domadapt.testing.conformance`) on ``batch`` random images of
     ``channels`` channels at ``image_size`` (default: the smallest of :data:`IMAGE_SIZES` it accepts)."""
     from .. import registry
@@ -128,4 +128,4 @@ def check_method(name: str, options: dict[str, Any] | None = None, *, workdir: s
             check.require(_same(other.encode(x_a, domain), z),
                           f"after a state-dict round trip encode(x, {domain!r}) differs")
     check.passed("the state dict loads weights-only into a differently seeded instance and encodes the same")
-    return check.report
+    return check.result

@@ -12,13 +12,13 @@ from typing import Any
 
 import torch
 
-from .check_common import ConformanceReport, _Check, _example, _refuses_unknown_key, _same, _workdir
+from .check_common import ConformanceResult, _Check, _example, _refuses_unknown_key, _same, _workdir
 
 
 def check_task(name: str, options: dict[str, Any] | None = None, *, workdir: str | Path | None = None,
-               recipe: dict[str, Any] | None = None) -> ConformanceReport:
+               recipe: dict[str, Any] | None = None) -> ConformanceResult:
     """Checks the registered task ``name`` (see :mod:`domadapt.testing.conformance`) by fitting ``recipe`` (plain
-    recipe data; default: the task's ``conformance_recipe(workdir)``, else a tiny identity recipe on
+    recipe data; default: the task's ``conformance_recipe(workdir)``, else a tiny passthrough recipe on
     ``synthetic_shapes``) with the task section set to ``name`` and ``options``."""
     from rich.console import Console
 
@@ -34,7 +34,7 @@ def check_task(name: str, options: dict[str, Any] | None = None, *, workdir: str
     cls = registry.load("tasks", name)
     if recipe is None:
         recipe = _example(cls, wd, "conformance_recipe") or tiny_recipe_data(
-            method={"name": "identity"}, losses={}, train={"device": "cpu", "epochs": 1, "decay_epochs": 0})
+            method={"name": "passthrough"}, losses={}, train={"device": "cpu", "epochs": 1, "decay_epochs": 0})
     data = copy.deepcopy(recipe)
     task_options = dict(options) if options is not None else {
         k: v for k, v in (data.get("task") or {}).items() if k != "name"}
@@ -91,4 +91,4 @@ def check_task(name: str, options: dict[str, Any] | None = None, *, workdir: str
             check.require(width > 0 and height > 0, f"report figure {figure.caption!r} is empty")
             n_figures += 1
     check.passed(f"{len(sections)} report section(s) with {n_figures} captioned PNG figure(s)")
-    return check.report
+    return check.result

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .check_common import ConformanceReport, _Check, _create, _example, _finite, _refuses_unknown_key, _workdir
+from .check_common import ConformanceResult, _Check, _create, _example, _finite, _refuses_unknown_key, _workdir
 
 
 def _rng_states() -> tuple[Any, ...]:
@@ -23,7 +23,7 @@ def _same_rng(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
 
 
 def check_transform(name: str, options: dict[str, Any] | None = None, *,
-                    workdir: str | Path | None = None) -> ConformanceReport:
+                    workdir: str | Path | None = None) -> ConformanceResult:
     """Checks the registered augmentation transform ``name`` (see :mod:`domadapt.testing.conformance`)."""
     from .. import registry
 
@@ -51,4 +51,4 @@ def check_transform(name: str, options: dict[str, Any] | None = None, *,
     check.passed("(C, H, W) float32 in [0, 1] back for C = 1 and 3 from a non-square image")
     check.passed("the input is left as it was; no global random state is touched")
     check.passed("the same seed gives the same output (in a fresh instance too)")
-    return check.report
+    return check.result

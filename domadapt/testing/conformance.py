@@ -3,15 +3,15 @@
 ``check_method``, ``check_loss``, ``check_dataset``, ``check_task`` and ``check_transform`` each build the plugin
 from a tiny configuration, run it on tiny data and check what the engine relies on. A check that fails raises
 :class:`ConformanceError` (an ``AssertionError``, so pytest shows it as a failed test) naming the plugin and what
-went wrong; one that passes returns a :class:`ConformanceReport` listing what it checked.
+went wrong; one that passes returns a :class:`ConformanceResult` listing what it checked.
 
-Each check is a module of its own (``check_transforms``, ``check_sources``, ``check_methods``, ``check_losses``,
+Each check is a module of its own (``check_transforms``, ``check_datasets``, ``check_methods``, ``check_losses``,
 ``check_tasks``; what they share is in ``check_common``); this module gathers them and is the list of
 their contracts.
 
 The tiny configuration is, in order: the ``options`` passed to the check, else the plugin's
 ``conformance_example(workdir)`` classmethod (a task's ``conformance_recipe(workdir)``), else the plugin's
-defaults. ``workdir`` is an empty folder for files the example writes (a data source's tiny copy of its published
+defaults. ``workdir`` is an empty folder for files the example writes (a dataset's tiny copy of its published
 layout); pytest's ``tmp_path`` is the natural one, and a fresh temporary folder is used when none is given.
 
 What each check covers:
@@ -25,7 +25,7 @@ What each check covers:
   and its items are ``(image, target)`` with a floating (C, H, W) image in [0, 1] and a target that is a class id
   (within ``num_classes``, or -1), a tensor or a dict; ``target(i)``, where offered, equals the item's target;
   loading twice gives the same items; an unknown split is an error that names it;
-* ``check_method``: the smallest usual image size its ``check_data`` accepts is found; seeded construction is
+* ``check_method``: the smallest usual image size its ``check_image_size`` accepts is found; seeded construction is
   deterministic; generator and discriminator nets are disjoint and own every trainable parameter; the context is
   lazy (no net runs before a tensor is read); every tensor of ``produces()`` is finite; gradients of the context
   tensors reach every generator net and no discriminator net; ``encode`` returns (N, ``encoded_channels()``, h, w)
@@ -45,12 +45,12 @@ What each check covers:
 
 from __future__ import annotations
 
-from .check_common import IMAGE_SIZES, UNKNOWN_KEY, ConformanceError, ConformanceReport
+from .check_common import IMAGE_SIZES, UNKNOWN_KEY, ConformanceError, ConformanceResult
 from .check_losses import check_loss
 from .check_methods import check_method
-from .check_sources import check_dataset
+from .check_datasets import check_dataset
 from .check_tasks import check_task
 from .check_transforms import check_transform
 
-__all__ = ["ConformanceError", "ConformanceReport", "check_method", "check_loss", "check_dataset", "check_task",
+__all__ = ["ConformanceError", "ConformanceResult", "check_method", "check_loss", "check_dataset", "check_task",
            "check_transform", "UNKNOWN_KEY", "IMAGE_SIZES"]

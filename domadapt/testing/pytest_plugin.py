@@ -4,7 +4,7 @@ Fixtures for a plugin package's own tests:
 
 * ``domadapt_kit``: the conformance checks with pytest's temporary folder as their work folder —
   ``domadapt_kit.check_loss("tv_smooth")``, ``domadapt_kit.check_dataset("my_source", {"root": ...})``; each
-  returns a :class:`~domadapt.testing.ConformanceReport` and fails the test with a
+  returns a :class:`~domadapt.testing.ConformanceResult` and fails the test with a
   :class:`~domadapt.testing.ConformanceError` naming the broken contract;
 * ``tiny_recipe``: the plain data of a tiny recipe (:func:`domadapt.testing.tiny_recipe_data`), a fresh copy per
   test, to change and pass to ``domadapt.recipe.parse_recipe`` and ``domadapt.api.fit``;

@@ -4,7 +4,7 @@ recipe names, with the recipe's own options, before anything trains.
 What a run enforces by itself costs nothing at run time (declared reads, scalar terms, the first batch's image
 range); the rest of the plugin contracts are the kit's (:mod:`domadapt.testing.conformance`), which builds each
 plugin again, runs it on tiny data and checks what the engine relies on. ``--check`` runs those checks for the
-recipe's method, each of its losses (under the recipe's method and its options), each domain's data source and
+recipe's method, each of its losses (under the recipe's method and its options), each domain's dataset and
 augmentation, and its task; the first broken contract stops the command with one line naming the plugin, its
 place in the recipe and the contract, before the run directory is made.
 """
@@ -17,7 +17,7 @@ from typing import Any, Callable
 from ..config import to_dict
 from ..errors import DomadaptError
 from ..recipe import Recipe
-from .check_common import ConformanceError, ConformanceReport
+from .check_common import ConformanceError, ConformanceResult
 
 __all__ = ["RecipeCheckError", "check_recipe_plugins"]
 
@@ -31,7 +31,7 @@ def _options(spec: Any) -> dict[str, Any]:
 
 
 def check_recipe_plugins(recipe: Recipe, workdir: str | Path, log: Callable[[str], None] | None = None
-                         ) -> list[ConformanceReport]:
+                         ) -> list[ConformanceResult]:
     """Run the kit's check of every plugin ``recipe`` names, with its options; returns their reports.
 
     Args:
@@ -47,7 +47,7 @@ def check_recipe_plugins(recipe: Recipe, workdir: str | Path, log: Callable[[str
     workdir = Path(workdir)
     channels = recipe.data.channels
     method = recipe.method
-    checks: list[tuple[str, Callable[[Path], ConformanceReport]]] = [
+    checks: list[tuple[str, Callable[[Path], ConformanceResult]]] = [
         ("method", lambda wd: check_method(method.name, _options(method), workdir=wd, channels=channels))]
     for spec in recipe.losses:
         checks.append((f"losses.{spec.name}", lambda wd, s=spec: check_loss(
@@ -59,7 +59,7 @@ def check_recipe_plugins(recipe: Recipe, workdir: str | Path, log: Callable[[str
         if key in seen:  # two domains of one source with the same options (the modality differs otherwise)
             continue
         seen.add(key)
-        checks.append((f"domain {spec.domain}'s data source", lambda wd, s=spec: check_dataset(
+        checks.append((f"domain {spec.domain}'s dataset", lambda wd, s=spec: check_dataset(
             s.name, _options(s), workdir=wd)))
     for i, spec in enumerate(recipe.augment):
         checks.append((f"data.augment[{i}]", lambda wd, s=spec: check_transform(s.name, _options(s), workdir=wd)))

@@ -383,15 +383,15 @@ class Trainer(Checkpoints, HeldOutValidation):
         return value
 
     def _check_range(self, x_a: torch.Tensor, x_b: torch.Tensor, pair: torch.Tensor) -> None:
-        """The first batch's images are in the model range [-1, 1], as data sources in [0, 1] give them (with room
+        """The first batch's images are in the model range [-1, 1], as datasets in [0, 1] give them (with room
         for a bicubic resize's overshoot); a source that gives 8-bit values (0-255) is said here, not trained on."""
         for x, index in ((x_a, int(pair[0, 0])), (x_b, int(pair[0, 1]))):
             low, high = float(x.min()), float(x.max())
             if not (math.isfinite(low) and math.isfinite(high)) or low < -1.5 or high > 1.5:
                 spec = self.recipe.domains[index]
                 raw = f"{(low + 1) / 2:.4g} to {(high + 1) / 2:.4g}"
-                raise DataError(f"data source {spec.name!r} (domain {spec.domain}) gives images of values {raw}; a "
-                                f"data source's images are floats in [0, 1] (8-bit values divided by 255)")
+                raise DataError(f"dataset {spec.name!r} (domain {spec.domain}) gives images of values {raw}; a "
+                                f"dataset's images are floats in [0, 1] (8-bit values divided by 255)")
 
     def _to_device(self, x: torch.Tensor) -> torch.Tensor:
         x = x.to(self.device, non_blocking=True)

@@ -12,7 +12,7 @@ seeds: [0]
 set:
   data.source: {name: synthetic_route, pass_name: database, version: v2}
   data.target: {name: synthetic_route, pass_name: queries, version: v2}
-  method: {name: identity}
+  method: {name: passthrough}
   losses: {}
   task.protocols: [raw]
   task.split: train

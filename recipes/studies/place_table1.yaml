@@ -18,13 +18,13 @@ seeds: [0, 1, 2]
 variants:
   bow_raw:
     label: "DSIFT + BoW (raw)"
-    set: {method: {name: identity}, losses: {}, task.protocols: [raw], task.descriptor: {name: bow, k: 64}}
+    set: {method: {name: passthrough}, losses: {}, task.protocols: [raw], task.descriptor: {name: bow, k: 64}}
   densevlad_raw:
     label: "DenseVLAD (raw)"
-    set: {method: {name: identity}, losses: {}, task.protocols: [raw]}
+    set: {method: {name: passthrough}, losses: {}, task.protocols: [raw]}
   netvlad_raw:
     label: "NetVLAD (trained on the reference pass)"
-    set: {method: {name: identity}, losses: {}, task.protocols: [raw], task.descriptor: {name: netvlad}}
+    set: {method: {name: passthrough}, losses: {}, task.protocols: [raw], task.descriptor: {name: netvlad}}
   cyclegan:
     label: "CycleGAN + DenseVLAD"
     set:

@@ -1,6 +1,6 @@
 # The MDI paper's Table II on the embedded synthetic driving scenes (a stand-in, not the MFNet dataset): semantic
 # segmentation of thermal-like images by heads trained on labelled RGB, for MFNet and the narrow SegNet.
-# Rows: source only and target only (no invariance learner: the identity method), CycleGAN (heads trained on RGB
+# Rows: source only and target only (no invariance learner: the passthrough method), CycleGAN (heads trained on RGB
 # translated into thermal, scored on raw thermal), MDI (heads trained and scored on invariant images).
 # The schedule is the base recipe's (held-out criteria for the learners and the heads; sized for a 2-core CPU);
 # `reference_schedule` (not run by default: --only reference_schedule) is MDI with the paper's nets and schedule
@@ -14,7 +14,7 @@ set: {task.net: [mfnet, segnet], task.fast_inference: false}  # scored under aut
 variants:
   baselines:
     label: "Source / target only"
-    set: {method: {name: identity}, losses: {}, task.protocols: [source_only, target_only]}
+    set: {method: {name: passthrough}, losses: {}, task.protocols: [source_only, target_only]}
   cyclegan:
     label: "CycleGAN"
     set:

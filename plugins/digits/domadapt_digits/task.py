@@ -70,7 +70,7 @@ def translate(x: torch.Tensor, max_shift: int, generator: torch.Generator) -> to
 
 
 def _short_name(source: object) -> str:
-    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Source")
+    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Dataset")
 
 
 def _fmt(value: object) -> str:
@@ -281,10 +281,10 @@ class ClassificationTask(Task):
 
     @classmethod
     def conformance_recipe(cls, workdir):
-        """The kit's tiny identity recipe on generated squares and discs, with one epoch of LeNet heads."""
+        """The kit's tiny passthrough recipe on generated squares and discs, with one epoch of LeNet heads."""
         from domadapt.plugin import tiny_recipe_data
 
-        return tiny_recipe_data(method={"name": "identity"}, losses={},
+        return tiny_recipe_data(method={"name": "passthrough"}, losses={},
                                 train={"device": "cpu", "epochs": 1, "decay_epochs": 0},
                                 task={"net": "lenet", "epochs": 1, "batch_size": 8})
 

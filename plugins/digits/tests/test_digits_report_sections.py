@@ -21,11 +21,11 @@ RECIPE = Path(__file__).resolve().parents[3] / "recipes" / "digits_embedded.yaml
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
-    """The embedded recipe on 48 digits a domain, with nothing trained (the identity method) and small heads."""
+    """The embedded recipe on 48 digits a domain, with nothing trained (the passthrough method) and small heads."""
     data = read_recipe_file(RECIPE)
     data["data"]["source"]["limit"] = 48
     data["data"]["target"]["limit"] = 48
-    data["method"], data["losses"] = {"name": "identity"}, {}
+    data["method"], data["losses"] = {"name": "passthrough"}, {}
     data["train"] = {"device": "cpu", "epochs": 1, "decay_epochs": 0, "precision": "fp32"}
     data["task"].update({"net": "lenet", "epochs": 1, "batch_size": 16, "repeats": 2})
     run_dir = tmp_path_factory.mktemp("digits_report") / "run"

@@ -8,13 +8,13 @@ import torch
 
 import domadapt_digits.task as task_module
 from domadapt.config import build
-from domadapt.data.base import DataSource, TensorImages, check_split
+from domadapt.data.base import DomainDataset, TensorImages, check_split
 from domadapt.errors import DataError, RecipeError
 from domadapt.tasks import TaskEnv
 from domadapt_digits.task import PROTOCOLS, ClassificationTask, translate
 
 
-class BarSource(DataSource):
+class BarDataset(DomainDataset):
     """Synthetic, separable toy digits (not real data): class k is a bright horizontal bar at row k + 3, 16x16."""
 
     @dataclass
@@ -61,8 +61,8 @@ class Routed:
 
 
 def make_env(method=None, source=None, target=None, seed=0, **kw):
-    return TaskEnv(method=method or Identity(), method_name="fake", source=source or BarSource(),
-                   target=target or BarSource(BarSource.Config(thick=True, seed=5)), image_size=16, channels=1,
+    return TaskEnv(method=method or Identity(), method_name="fake", source=source or BarDataset(),
+                   target=target or BarDataset(BarDataset.Config(thick=True, seed=5)), image_size=16, channels=1,
                    device=torch.device("cpu"), seed=seed, **kw)
 
 
@@ -108,8 +108,8 @@ def test_adapted_routes_domains_and_uses_encoded_channels():
 
 def test_input_normalisation_is_identical_across_domains(monkeypatch):
     # Identical pixels labelled as source and as target must reach the head identically: no domain statistics.
-    same = BarSource(BarSource.Config(seed=1))
-    env = make_env(source=same, target=BarSource(BarSource.Config(seed=1)))
+    same = BarDataset(BarDataset.Config(seed=1))
+    env = make_env(source=same, target=BarDataset(BarDataset.Config(seed=1)))
     seen = {}
 
     def recording(name, **kw):
@@ -167,7 +167,7 @@ def test_config_rejects_unknown_protocol():
 
 
 def test_unlabelled_target_is_a_data_error():
-    env = make_env(target=BarSource(BarSource.Config(labelled=False)))
+    env = make_env(target=BarDataset(BarDataset.Config(labelled=False)))
     with pytest.raises(DataError, match="target test split"):
         make_task(protocols=["source_only"]).run(env)
 
@@ -264,14 +264,14 @@ def test_source_test_accuracy_checks_the_training_domain():
     assert "source_test_accuracy" not in result.details["target_only"]
     # The adapted head is checked on source test images encoded as domain A, as its training images were.
     assert method.domains == ["A", "B", "A"]
-    unlabelled = BarSource(BarSource.Config(labelled=False))
+    unlabelled = BarDataset(BarDataset.Config(labelled=False))
 
-    class LabelledTrainOnly(DataSource):
+    class LabelledTrainOnly(DomainDataset):
         description = "bars with an unlabelled test split"
         num_classes = 10
 
         def load(self, split):
-            return BarSource().load(split) if split == "train" else unlabelled.load(split)
+            return BarDataset().load(split) if split == "train" else unlabelled.load(split)
 
     env = make_env(source=LabelledTrainOnly())
     assert "source_test_accuracy" not in make_task(protocols=["source_only"]).run(env).details["source_only"]

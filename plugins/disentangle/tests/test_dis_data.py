@@ -1,4 +1,4 @@
-"""The two data sources: shapes, ranges, determinism, the shared projection, the domain means and the targets."""
+"""The two datasets: shapes, ranges, determinism, the shared projection, the domain means and the targets."""
 
 import numpy as np
 import pytest
@@ -7,14 +7,14 @@ import torch
 from domadapt.errors import RecipeError
 from domadapt.recipe import parse_recipe
 from domadapt.tasks import TaskEnv
-from domadapt_disentangle.data import (COLOR_NAMES, COLORS, ColoredMNISTSource, LinearGaussianSource,
+from domadapt_disentangle.data import (COLOR_NAMES, COLORS, ColoredMNISTDataset, LinearGaussianDataset,
                                        appearance_mean, mnist_split)
 
 
 def _gauss(**kw):
     kw.setdefault("train_size", 600)
     kw.setdefault("test_size", 300)
-    return LinearGaussianSource(LinearGaussianSource.Config(**kw))
+    return LinearGaussianDataset(LinearGaussianDataset.Config(**kw))
 
 
 def test_linear_gaussian_items():
@@ -92,7 +92,7 @@ def test_targets_collate_into_tensors():
 
 
 def test_colored_mnist_images_and_targets():
-    red = ColoredMNISTSource(ColoredMNISTSource.Config(color="red"))
+    red = ColoredMNISTDataset(ColoredMNISTDataset.Config(color="red"))
     train, test = red.load("train"), red.load("test")
     assert len(train) == 4000 and len(test) == 1000
     image, target = test[0]
@@ -101,10 +101,10 @@ def test_colored_mnist_images_and_targets():
     assert float(image[1:].abs().max()) == 0.0  # red: green and blue channels are empty
     assert target == {"digit": target["digit"], "color": COLOR_NAMES.index("red")}
     assert 0 <= target["digit"] <= 9
-    white = ColoredMNISTSource(ColoredMNISTSource.Config(color="white")).load("test")
+    white = ColoredMNISTDataset(ColoredMNISTDataset.Config(color="white")).load("test")
     torch.testing.assert_close(white.images[:, 0], white.images[:, 2])
     torch.testing.assert_close(white.images[:, 0], test.images[:, 0])  # the same digits in every colour
-    cyan = ColoredMNISTSource(ColoredMNISTSource.Config(color="cyan")).load("test")
+    cyan = ColoredMNISTDataset(ColoredMNISTDataset.Config(color="cyan")).load("test")
     assert cyan.target(0)["color"] == 2 and float(cyan.images[:, 0].abs().max()) == 0.0
     assert [t for t in COLORS.values()][COLOR_NAMES.index("magenta")] == (1.0, 0.0, 1.0)
 
@@ -114,10 +114,10 @@ def test_colored_mnist_split_is_fixed_and_disjoint():
     assert len(tr) == 4000 and len(te) == 1000 and not set(tr) & set(te)
     tr2, te2 = mnist_split()
     assert np.array_equal(tr, tr2) and np.array_equal(te, te2)
-    ds = ColoredMNISTSource(ColoredMNISTSource.Config(color="blue")).load("train")
+    ds = ColoredMNISTDataset(ColoredMNISTDataset.Config(color="blue")).load("train")
     digits = np.array([ds.target(i)["digit"] for i in range(len(ds))])
     assert set(digits.tolist()) == set(range(10)) and len(set(digits[:50].tolist())) > 5  # shuffled, not sorted
-    small = ColoredMNISTSource(ColoredMNISTSource.Config(color="blue", limit=16)).load("train")
+    small = ColoredMNISTDataset(ColoredMNISTDataset.Config(color="blue", limit=16)).load("train")
     assert len(small) == 16 and torch.equal(small.images, ds.images[:16])
 
 

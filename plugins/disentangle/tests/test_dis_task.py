@@ -10,12 +10,12 @@ from domadapt.api import fit
 from domadapt.errors import DataError, RecipeError
 from domadapt.recipe import parse_recipe
 from domadapt.tasks import TaskEnv
-from domadapt_disentangle.data import ColoredMNISTSource, LinearGaussianSource
+from domadapt_disentangle.data import ColoredMNISTDataset, LinearGaussianDataset
 from domadapt_disentangle.task import DisentanglementTask
 
 
 def _gauss(domain, **kw):
-    return LinearGaussianSource(LinearGaussianSource.Config(domain=domain, train_size=kw.get("train", 1500),
+    return LinearGaussianDataset(LinearGaussianDataset.Config(domain=domain, train_size=kw.get("train", 1500),
                                                             test_size=kw.get("test", 800)))
 
 
@@ -86,7 +86,7 @@ def test_gaussian_known_answer(tmp_path):
 
 
 def test_colored_known_answer_and_figures(tmp_path):
-    domains = {c: ColoredMNISTSource(ColoredMNISTSource.Config(color=c, limit=300))
+    domains = {c: ColoredMNISTDataset(ColoredMNISTDataset.Config(color=c, limit=300))
                for c in ("red", "green", "white")}
     task = DisentanglementTask(DisentanglementTask.Config(probe_train_per_domain=200, tsne_points=60,
                                                           translation_rows=4))
@@ -105,13 +105,13 @@ def test_colored_known_answer_and_figures(tmp_path):
 
 
 def test_validation_mode_never_reads_test(tmp_path):
-    class NoTest(LinearGaussianSource):
+    class NoTest(LinearGaussianDataset):
         def load(self, split):
             if split == "test":
                 raise AssertionError("test split read")
             return super().load(split)
 
-    domains = {f"d{k}": NoTest(LinearGaussianSource.Config(domain=k, train_size=1000)) for k in range(2)}
+    domains = {f"d{k}": NoTest(LinearGaussianDataset.Config(domain=k, train_size=1000)) for k in range(2)}
     task = DisentanglementTask(DisentanglementTask.Config(evaluate_on="validation", validation_fraction=0.25))
     result = task.run(_env(LatentOracle(domains["d0"]), domains, tmp_path))
     assert result.details["n_train"] == 1500 and result.details["n_test"] == 500
@@ -128,7 +128,7 @@ def test_bad_targets_and_methods():
         DisentanglementTask().check_data(shapes["A"], shapes["B"])
     with pytest.raises(DataError, match="domain 'A'"):
         DisentanglementTask().run(_env(ColourOracle(), shapes, image_size=16))
-    mixed = {"g": _gauss(0), "c": ColoredMNISTSource(ColoredMNISTSource.Config(limit=8))}
+    mixed = {"g": _gauss(0), "c": ColoredMNISTDataset(ColoredMNISTDataset.Config(limit=8))}
     with pytest.raises(DataError, match="one kind of target"):
         DisentanglementTask().check_data(mixed["g"], mixed["c"])
     # Every domain is checked, not only the source and target.

@@ -30,9 +30,9 @@ from typing import Any
 import torch
 from torch.utils.data import Dataset
 
-from domadapt.plugin import SPLITS, DataError, DataSource, DepthNorm, read_image
+from domadapt.plugin import SPLITS, DataError, DomainDataset, DepthNorm, read_image
 
-__all__ = ["FolderCSVSource", "LabelledImageFiles", "COLUMNS"]
+__all__ = ["FolderCSVDataset", "LabelledImageFiles", "COLUMNS"]
 
 COLUMNS = ("file", "label", "split")
 _INTEGER = re.compile(r"[+-]?\d+")
@@ -67,7 +67,7 @@ class _Table:
     class_names: tuple[str, ...] | None
 
 
-class FolderCSVSource(DataSource):
+class FolderCSVDataset(DomainDataset):
     """Labelled images of one domain: a folder and its ``labels.csv`` of ``file,label,split`` rows."""
 
     description = "labelled images from a local folder, listed in a labels.csv of file,label,split rows"

@@ -3,10 +3,10 @@
 
 
 def test_folder_pair_csv_conforms(domadapt_kit):
-    report = domadapt_kit.check_dataset("folder_pair_csv")
-    assert any("unknown split" in line for line in report.checked)
+    result = domadapt_kit.check_dataset("folder_pair_csv")
+    assert any("unknown split" in line for line in result.checked)
 
 
 def test_edge_consistency_conforms(domadapt_kit):
-    report = domadapt_kit.check_loss("edge_consistency")
-    assert any("interrupted and resumed" in line for line in report.checked)
+    result = domadapt_kit.check_loss("edge_consistency")
+    assert any("interrupted and resumed" in line for line in result.checked)

@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 
 from domadapt.errors import DataError
-from domadapt_example.data import FolderCSVSource
+from domadapt_example.data import FolderCSVDataset
 from domadapt_example.make_demo_data import write_pair
 
 
@@ -20,15 +20,15 @@ def _image(path: Path, value: int = 128, size=(6, 5), mode="L"):
     Image.fromarray(arr, mode=mode).save(path)
 
 
-def _domain(root: Path, csv_text: str, images=("a.png", "b.png", "c.png")) -> FolderCSVSource:
+def _domain(root: Path, csv_text: str, images=("a.png", "b.png", "c.png")) -> FolderCSVDataset:
     for i, name in enumerate(images):
         _image(root / name, value=40 * (i + 1))
     root.mkdir(parents=True, exist_ok=True)
     (root / "labels.csv").write_text(csv_text)
-    return FolderCSVSource(FolderCSVSource.Config(root=str(root)))
+    return FolderCSVDataset(FolderCSVDataset.Config(root=str(root)))
 
 
-def _fails(source: FolderCSVSource, line: int, *needles: str, split: str = "train") -> str:
+def _fails(source: FolderCSVDataset, line: int, *needles: str, split: str = "train") -> str:
     with pytest.raises(DataError) as err:
         source.load(split)
     message = str(err.value)
@@ -65,7 +65,7 @@ def test_class_names_get_ids_in_sorted_order_and_empty_labels_are_unlabelled(tmp
 def test_the_classes_option_fixes_ids_for_both_domains(tmp_path):
     (tmp_path / "A").mkdir()
     src = _domain(tmp_path / "A", "file,label,split\na.png,dog,train\nb.png,2,train\nc.png,-1,test\n")
-    src = FolderCSVSource(FolderCSVSource.Config(root=str(src.root), classes=["cat", "dog", "emu"]))
+    src = FolderCSVDataset(FolderCSVDataset.Config(root=str(src.root), classes=["cat", "dog", "emu"]))
     assert src.num_classes == 3 and src.class_names == ("cat", "dog", "emu")
     train = src.load("train")
     assert [train.target(0), train.target(1)] == [1, 2] and src.load("test").target(0) == -1
@@ -74,7 +74,7 @@ def test_the_classes_option_fixes_ids_for_both_domains(tmp_path):
 def test_rgb_images_keep_their_channels(tmp_path):
     _image(tmp_path / "A" / "rgb.png", 255, mode="RGB")
     (tmp_path / "A" / "labels.csv").write_text("file,label,split\nrgb.png,0,train\n")
-    image, _ = FolderCSVSource(FolderCSVSource.Config(root=str(tmp_path / "A"))).load("train")[0]
+    image, _ = FolderCSVDataset(FolderCSVDataset.Config(root=str(tmp_path / "A"))).load("train")[0]
     assert image.shape == (3, 5, 6) and image.min().item() == 1.0
 
 
@@ -102,10 +102,10 @@ def test_a_quoted_field_spanning_lines_is_reported_at_the_rows_first_line(tmp_pa
 
 def test_labels_outside_the_classes_option_name_the_line(tmp_path):
     _domain(tmp_path / "A", "file,label,split\na.png,cat,train\nb.png,yak,train\nc.png,5,train\n")
-    src = FolderCSVSource(FolderCSVSource.Config(root=str(tmp_path / "A"), classes=["cat", "dog"]))
+    src = FolderCSVDataset(FolderCSVDataset.Config(root=str(tmp_path / "A"), classes=["cat", "dog"]))
     _fails(src, 3, "label 'yak'", "is not one of", "cat, dog")
     (tmp_path / "A" / "labels.csv").write_text("file,label,split\na.png,cat,train\nc.png,5,train\n")
-    src = FolderCSVSource(FolderCSVSource.Config(root=str(tmp_path / "A"), classes=["cat", "dog"]))
+    src = FolderCSVDataset(FolderCSVDataset.Config(root=str(tmp_path / "A"), classes=["cat", "dog"]))
     _fails(src, 3, "label 5", "not below the 2 classes")
 
 
@@ -118,11 +118,11 @@ def test_unknown_split_asked_for_and_empty_split(tmp_path):
 
 
 def test_missing_folder_or_csv_says_what_goes_where(tmp_path):
-    src = FolderCSVSource(FolderCSVSource.Config(root=str(tmp_path / "nothing")))
+    src = FolderCSVDataset(FolderCSVDataset.Config(root=str(tmp_path / "nothing")))
     with pytest.raises(DataError, match="is not a folder.*make_demo_data"):
         src.load("train")
     (tmp_path / "empty").mkdir()
-    src = FolderCSVSource(FolderCSVSource.Config(root=str(tmp_path / "empty")))
+    src = FolderCSVDataset(FolderCSVDataset.Config(root=str(tmp_path / "empty")))
     with pytest.raises(DataError, match="no labels.csv in .*file,label,split"):
         _ = src.num_classes
 
@@ -137,7 +137,7 @@ def test_an_unreadable_image_is_a_data_error_naming_it(tmp_path):
 def test_config_check_rejects_bad_class_lists():
     for classes, needle in ((["a", "a"], "twice"), (["a", "3"], "integer"), ([""], "not a class name")):
         with pytest.raises(ValueError, match=needle):
-            FolderCSVSource.Config(classes=classes).check()
+            FolderCSVDataset.Config(classes=classes).check()
 
 
 def test_demo_pair_is_stratified_and_b_is_inverted(tmp_path):
@@ -146,7 +146,7 @@ def test_demo_pair_is_stratified_and_b_is_inverted(tmp_path):
     means = {}
     files = {}
     for folder in (a, b):
-        src = FolderCSVSource(FolderCSVSource.Config(root=str(folder)))
+        src = FolderCSVDataset(FolderCSVDataset.Config(root=str(folder)))
         assert src.num_classes == 10
         for split, count in (("train", 20), ("test", 10)):
             ds = src.load(split)

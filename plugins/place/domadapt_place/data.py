@@ -1,4 +1,4 @@
-"""Data sources of place recognition: one pass of a route (reference map or queries) per source.
+"""Datasets of place recognition: one pass of a route (reference map or queries) per source.
 
 A place recognition recipe names two sources, one per domain: the reference pass (``data.source``, e.g. RGB at
 9 AM) and the query pass (``data.target``, e.g. thermal at 5 AM), each with its own ``pass_name`` (``pass`` is a
@@ -34,12 +34,12 @@ check in :mod:`.data_pass`; this module gathers their names.
 
 from __future__ import annotations
 
-from .data_csv import CSVPosesSource, load_csv_pass
-from .data_kaist import KAIST_COUNTS, KAISTSource
+from .data_csv import CSVPosesDataset, load_csv_pass
+from .data_kaist import KAIST_COUNTS, KAISTDataset
 from .data_pass import PlaceImages, check_pass_headers
-from .data_vpr import (FRAME_PATTERN, VPR_PATTERN, VPRFolderSource, load_frame_pass, load_vpr_pass,
+from .data_vpr import (FRAME_PATTERN, VPR_PATTERN, VPRFolderDataset, load_frame_pass, load_vpr_pass,
                        parse_frame_name, parse_vpr_name)
 
-__all__ = ["PlaceImages", "VPRFolderSource", "CSVPosesSource", "KAISTSource", "parse_vpr_name",
+__all__ = ["PlaceImages", "VPRFolderDataset", "CSVPosesDataset", "KAISTDataset", "parse_vpr_name",
            "parse_frame_name", "load_vpr_pass", "load_frame_pass", "load_csv_pass", "check_pass_headers",
            "VPR_PATTERN", "FRAME_PATTERN", "KAIST_COUNTS"]

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from domadapt.plugin import DataError, DataSource, DepthNorm, bounded, check_split
+from domadapt.plugin import DataError, DomainDataset, DepthNorm, bounded, check_split
 
 from .data_pass import PlaceImages, check_pass_headers
 
-__all__ = ["CSVPosesSource", "load_csv_pass"]
+__all__ = ["CSVPosesDataset", "load_csv_pass"]
 
 CSV_COLUMNS = ("filename", "x", "y")
 
@@ -100,7 +100,7 @@ def load_csv_pass(csv_path: Path, images_root: Path, depth: DepthNorm | None, hi
                        description)
 
 
-class CSVPosesSource(DataSource):
+class CSVPosesDataset(DomainDataset):
     """One pass of a route listed in a CSV: ``<root>/<csv>`` with rows ``filename,x,y`` (metres; optional frame).
 
     ``x`` / ``y`` are east / north in metres in any planar frame shared by the reference and query passes (UTM,

@@ -1,7 +1,7 @@
 """The ``kaist_multispectral`` source: the KAIST multispectral passes of the MDI paper, as CSV passes.
 
 Han et al., ICRA 2020, Sec. V-A: RGB at 9 AM as reference, thermal at 5 AM as query, prepared locally as the
-CSVs of ``docs/place_data.md`` and read as :class:`~domadapt_place.data_csv.CSVPosesSource` passes; the test
+CSVs of ``docs/place_data.md`` and read as :class:`~domadapt_place.data_csv.CSVPosesDataset` passes; the test
 pass's image count is checked against the paper's.
 """
 
@@ -14,16 +14,16 @@ from typing import Any, Literal
 
 from domadapt.plugin import DataError, DepthNorm, bounded, check_split
 
-from .data_csv import CSVPosesSource
+from .data_csv import CSVPosesDataset
 from .data_pass import PlaceImages
 
-__all__ = ["KAISTSource", "KAIST_COUNTS"]
+__all__ = ["KAISTDataset", "KAIST_COUNTS"]
 
 # The passes of the MDI paper's KAIST experiment (Han et al., ICRA 2020, Sec. V-A) and their image counts.
 KAIST_COUNTS = {"rgb_9am": 1332, "thermal_5am": 3061}
 
 
-class KAISTSource(CSVPosesSource):
+class KAISTDataset(CSVPosesDataset):
     """The KAIST multispectral passes of the MDI paper (Han et al., ICRA 2020, Sec. V-A), as CSV passes.
 
     ``pass_name: rgb_9am`` is the reference map (RGB captured at 9 AM, 1,332 images in the paper) and

@@ -17,11 +17,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from domadapt.plugin import IMAGE_EXTENSIONS, DataError, DataSource, DepthNorm, bounded, check_split, list_images
+from domadapt.plugin import IMAGE_EXTENSIONS, DataError, DomainDataset, DepthNorm, bounded, check_split, list_images
 
 from .data_pass import PlaceImages, check_pass_headers
 
-__all__ = ["VPRFolderSource", "parse_vpr_name", "parse_frame_name", "load_vpr_pass", "load_frame_pass",
+__all__ = ["VPRFolderDataset", "parse_vpr_name", "parse_frame_name", "load_vpr_pass", "load_frame_pass",
            "VPR_PATTERN", "FRAME_PATTERN"]
 
 VPR_PATTERN = "<anything>@<east m>@<north m>@<anything>.<ext> (e.g. @0585358.98@4477339.78@.jpg)"
@@ -136,7 +136,7 @@ def load_frame_pass(folder: Path, depth: DepthNorm | None, what: str, hint: str,
                        description)
 
 
-class VPRFolderSource(DataSource):
+class VPRFolderDataset(DomainDataset):
     """One pass (``database`` or ``queries``) of a VPR benchmark in its published folder layout, or one pass of a
     frame-aligned sequence (``layout: frames``).
 

@@ -392,7 +392,7 @@ def require_coverage(query_pos: np.ndarray, ref_pos: np.ndarray, d: float, names
         ref_pos: (N, 2) reference positions in metres.
         d: the largest threshold, metres.
         names: the queries' file names, to name the first uncovered one.
-        where: the data source or file the queries came from, for the message.
+        where: the dataset or file the queries came from, for the message.
 
     Raises:
         DataError: naming the first uncovered query, its distance to the nearest reference, and how many there are.

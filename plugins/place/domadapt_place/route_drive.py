@@ -13,7 +13,7 @@ from .route_imaging import _column
 
 if TYPE_CHECKING:
     from .route_world import RouteWorld
-    from .synthetic import SyntheticRouteSource
+    from .synthetic import SyntheticRouteDataset
 
 
 @dataclass
@@ -132,7 +132,7 @@ def _lane_changes(length: float, offset: float, rng: np.random.Generator):
     return lambda arc: offset * np.interp(arc, knots_s, knots_v)
 
 
-def _traversals(config: SyntheticRouteSource.Config, world: RouteWorld, split_id: int) -> tuple:
+def _traversals(config: SyntheticRouteDataset.Config, world: RouteWorld, split_id: int) -> tuple:
     """The reference and query drives of one split and their random streams (the renderers draw on from them)."""
     c = config
     jitter = dict(lateral=c.lateral_jitter, yaw=c.yaw_jitter, zoom=c.zoom_jitter, roll=c.roll_jitter)

@@ -4,7 +4,7 @@ The offline stand-in for the MDI experiment (Han et al., ICRA 2020): a reference
 RGB by daylight, queries captured later by a thermal camera on the same route. It is generated deterministically
 from a seed, written in the VPR folder layout (``<root>/<split>/database/`` and ``<root>/<split>/queries/``,
 positions in the file names as ``<frame>@<east>@<north>@.png``) and read back by the same loader as
-:class:`~domadapt_place.data.VPRFolderSource`.
+:class:`~domadapt_place.data.VPRFolderDataset`.
 
 The world:
 
@@ -56,7 +56,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from domadapt.plugin import DataError, DataSource, DepthNorm, bounded, check_split
+from domadapt.plugin import DataError, DomainDataset, DepthNorm, bounded, check_split
 
 from .data import PlaceImages, load_vpr_pass
 from .route_drive import Poses, _traversals
@@ -64,7 +64,7 @@ from .route_files import DESCRIPTION, _readme, _write_pass, _write_whole
 from .route_world import CONDITIONS, THERMAL_COUNTS, RouteWorld
 from .street import StreetOptions, StreetWorld
 
-__all__ = ["SyntheticRouteSource", "RouteWorld", "Poses", "THERMAL_COUNTS", "CONDITIONS", "thermal_depth",
+__all__ = ["SyntheticRouteDataset", "RouteWorld", "Poses", "THERMAL_COUNTS", "CONDITIONS", "thermal_depth",
            "route_params", "generate_route", "ensure_route", "ensure_condition", "generate_condition",
            "DESCRIPTION"]
 
@@ -86,7 +86,7 @@ def thermal_depth() -> DepthNorm:
 # -------------------------------------------------------------------------------------------- the source
 
 
-class SyntheticRouteSource(DataSource):
+class SyntheticRouteDataset(DomainDataset):
     """One pass of the synthetic multispectral route (a stand-in made from scikit-image's photographs, not KAIST).
 
     ``pass_name: database`` is the RGB reference map, ``queries`` the thermal queries; both splits are
@@ -204,7 +204,7 @@ class SyntheticRouteSource(DataSource):
         return options
 
 
-def route_params(config: SyntheticRouteSource.Config) -> dict:
+def route_params(config: SyntheticRouteDataset.Config) -> dict:
     """The options that decide the route's content (everything but where it goes and how it is read)."""
     d = asdict(config)
     for key in ("root", "pass_name", "depth", "condition"):  # a condition is rendered beside the route
@@ -218,7 +218,7 @@ def route_params(config: SyntheticRouteSource.Config) -> dict:
     return d
 
 
-def _world(config: SyntheticRouteSource.Config) -> RouteWorld:
+def _world(config: SyntheticRouteDataset.Config) -> RouteWorld:
     """The world of ``config.version``."""
     c = config
     if c.version == "v1":
@@ -227,7 +227,7 @@ def _world(config: SyntheticRouteSource.Config) -> RouteWorld:
                        StreetOptions(**{k: getattr(c, k) for k in _V2_OPTIONS}))
 
 
-def route_root(config: SyntheticRouteSource.Config) -> Path:
+def route_root(config: SyntheticRouteDataset.Config) -> Path:
     """``config.root``, or the cache folder named by the hash of :func:`route_params`."""
     if config.root is not None:
         return Path(config.root).expanduser()
@@ -236,7 +236,7 @@ def route_root(config: SyntheticRouteSource.Config) -> Path:
     return cache / "domadapt" / "synthetic_route" / digest
 
 
-def ensure_route(config: SyntheticRouteSource.Config) -> Path:
+def ensure_route(config: SyntheticRouteDataset.Config) -> Path:
     """The route's folder, generated first when it is absent.
 
     Raises:
@@ -262,7 +262,7 @@ def ensure_route(config: SyntheticRouteSource.Config) -> Path:
     return root
 
 
-def generate_route(config: SyntheticRouteSource.Config, out: Path) -> dict[str, int]:
+def generate_route(config: SyntheticRouteDataset.Config, out: Path) -> dict[str, int]:
     """Writes the route of ``config`` under ``out`` (both splits, both passes, ``params.json``, ``README.txt``).
 
     Returns:
@@ -285,12 +285,12 @@ def generate_route(config: SyntheticRouteSource.Config, out: Path) -> dict[str, 
 # ------------------------------------------------------------------------------------- appearance conditions
 
 
-def condition_params(config: SyntheticRouteSource.Config) -> dict:
+def condition_params(config: SyntheticRouteDataset.Config) -> dict:
     """What decides a condition's images: the route's parameters, the condition and its renderer's version."""
     return {**route_params(config), "condition": config.condition, "condition_version": CONDITION_VERSION}
 
 
-def ensure_condition(config: SyntheticRouteSource.Config) -> Path:
+def ensure_condition(config: SyntheticRouteDataset.Config) -> Path:
     """The folder of ``config.condition`` (``<route root>/conditions/<condition>``, holding ``train/`` and
     ``test/``), rendered first when it is absent; the route itself is generated first if needed.
 
@@ -314,7 +314,7 @@ def ensure_condition(config: SyntheticRouteSource.Config) -> Path:
     return folder
 
 
-def generate_condition(config: SyntheticRouteSource.Config, out: Path) -> dict[str, int]:
+def generate_condition(config: SyntheticRouteDataset.Config, out: Path) -> dict[str, int]:
     """Writes the reference poses of both splits in ``config.condition`` under ``out/<split>/`` (the database
     pass's file names, so positions and frames are the database's), with ``params.json``.
 

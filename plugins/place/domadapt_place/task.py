@@ -60,7 +60,7 @@ def metric_name(n: int, d: float) -> str:
 
 
 def _short(source: Any) -> str:
-    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Source")
+    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Dataset")
 
 
 def resolve_descriptor(spec: Any, path: str = "task.descriptor") -> tuple[str, type, Any]:
@@ -212,15 +212,15 @@ class PlaceRecognitionTask(Task):
     def conformance_recipe(cls, workdir):
         """The synthetic route's conformance example (database against queries, 32 x 32 grey views) with a
         DenseVLAD of one SIFT scale and 4 words."""
-        from .synthetic import SyntheticRouteSource
+        from .synthetic import SyntheticRouteDataset
 
-        route = {"name": "synthetic_route", **SyntheticRouteSource.conformance_example(workdir)}
+        route = {"name": "synthetic_route", **SyntheticRouteDataset.conformance_example(workdir)}
         densevlad = {"name": "densevlad", "k": 4, "image_size": 32, "bin": 4, "scales": [1.0], "pca_dim": None,
                      "whiten": False, "max_train_descriptors": 3000}
         return {"name": "place_conformance", "seed": 0,
                 "data": {"source": {**route, "pass_name": "database"}, "target": {**route, "pass_name": "queries"},
                          "image_size": [32, 32], "channels": 1},
-                "method": {"name": "identity"}, "losses": {},
+                "method": {"name": "passthrough"}, "losses": {},
                 "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
                 "task": {"descriptor": densevlad, "grid_queries": 3, "protocols": ["raw", "adapted"]}}
 

@@ -18,9 +18,9 @@ from domadapt.methods.fdn import FDNMethod
 from domadapt.recipe import parse_recipe
 from domadapt.tasks import TaskEnv
 from domadapt_place import synthetic
-from domadapt_place.data import VPRFolderSource, parse_frame_name
+from domadapt_place.data import VPRFolderDataset, parse_frame_name
 from domadapt_place.metrics import pr_auc
-from domadapt_place.synthetic import CONDITIONS, SyntheticRouteSource
+from domadapt_place.synthetic import CONDITIONS, SyntheticRouteDataset
 from domadapt_place.task import PlaceRecognitionTask
 
 SEASONS = ("spring", "winter")
@@ -62,7 +62,7 @@ def test_frame_numbers_from_file_names():
 def test_frame_layout_reads_a_nordland_tree(tmp_path):
     # Unpadded names sort as 1, 10, 11, ..., 2: the pass is put in frame order, not name order.
     root = nordland(tmp_path, frames=12, names="{}.png")
-    src = VPRFolderSource(build(VPRFolderSource.Config, {k: v for k, v in frame_source(root, "winter").items()
+    src = VPRFolderDataset(build(VPRFolderDataset.Config, {k: v for k, v in frame_source(root, "winter").items()
                                                          if k != "name"}))
     assert src.short_name == "winter_images"
     ds = src.load("test")
@@ -72,7 +72,7 @@ def test_frame_layout_reads_a_nordland_tree(tmp_path):
     np.testing.assert_array_equal(ds.positions, np.stack([np.arange(1, 13), np.zeros(12)], 1))
     assert ds.target(9) == {"position": [10.0, 0.0], "frame": 10, "name": "10.png"}
     assert len(src.load("train")) == 12
-    spaced = VPRFolderSource(build(VPRFolderSource.Config, {**{k: v for k, v in frame_source(
+    spaced = VPRFolderDataset(build(VPRFolderDataset.Config, {**{k: v for k, v in frame_source(
         root, "winter").items() if k != "name"}, "frame_spacing": 2.5, "label": "winter"}))
     assert spaced.short_name == "winter"
     assert spaced.load("test").target(1)["position"] == [5.0, 0.0]
@@ -81,7 +81,7 @@ def test_frame_layout_reads_a_nordland_tree(tmp_path):
 def test_frame_layout_errors_are_one_line(tmp_path):
     cfg = {k: v for k, v in frame_source(tmp_path / "nowhere", "spring").items() if k != "name"}
     with pytest.raises(DataError) as exc:
-        VPRFolderSource(build(VPRFolderSource.Config, cfg)).load("test")
+        VPRFolderDataset(build(VPRFolderDataset.Config, cfg)).load("test")
     msg = str(exc.value)
     assert "\n" not in msg
     assert str(tmp_path / "nowhere" / "test" / "spring_images_test") in msg and "docs/place_data.md" in msg
@@ -91,19 +91,19 @@ def test_frame_layout_errors_are_one_line(tmp_path):
         Image.new("RGB", (8, 8)).save(folder / name)
     cfg = {"layout": "frames", "root": str(tmp_path / "d"), "pass_name": "p"}
     with pytest.raises(DataError, match="both hold frame 1"):
-        VPRFolderSource(build(VPRFolderSource.Config, cfg)).load("test")
+        VPRFolderDataset(build(VPRFolderDataset.Config, cfg)).load("test")
     (folder / "01.png").rename(folder / "cover.png")
     with pytest.raises(DataError, match="no frame number in the file name 'cover.png'"):
-        VPRFolderSource(build(VPRFolderSource.Config, cfg)).load("test")
+        VPRFolderDataset(build(VPRFolderDataset.Config, cfg)).load("test")
 
 
 def test_vpr_layout_keeps_its_pass_names():
     with pytest.raises(RecipeError, match="expected 'database' or 'queries'"):
-        build(VPRFolderSource.Config, {"pass_name": "spring_images_{split}"})
+        build(VPRFolderDataset.Config, {"pass_name": "spring_images_{split}"})
     with pytest.raises(RecipeError, match="frame_spacing is for layout: frames"):
-        build(VPRFolderSource.Config, {"frame_spacing": 2.0})
+        build(VPRFolderDataset.Config, {"frame_spacing": 2.0})
     # An existing recipe's source resolves to what it did before (the new options are null).
-    cfg = build(VPRFolderSource.Config, {"pass_name": "queries"})
+    cfg = build(VPRFolderDataset.Config, {"pass_name": "queries"})
     assert (cfg.layout, cfg.frame_spacing, cfg.label) == (None, None, None)
 
 
@@ -240,7 +240,7 @@ def conditions_recipe(root: Path, names, task: dict) -> dict:
     return {"name": "conditions", "seed": 0,
             "data": {"domains": {c: {**TINY_ROUTE, "root": str(root), "condition": c} for c in names},
                      "image_size": [32, 48]},
-            "method": {"name": "identity"}, "losses": {},
+            "method": {"name": "passthrough"}, "losses": {},
             "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
             "task": {"name": "place_recognition", "descriptor": {"name": "feature"}, "protocols": ["raw"],
                      "frames_aligned": True, "frame_ks": [0, 1, 3], "pr_frames": 1, "grid_queries": 0, **task}}
@@ -283,13 +283,13 @@ def test_pairs_checks(route_root, tmp_path):
 
 
 def cond_config(root: Path, **options):
-    return build(SyntheticRouteSource.Config, {**{k: v for k, v in TINY_ROUTE.items() if k != "name"},
+    return build(SyntheticRouteDataset.Config, {**{k: v for k, v in TINY_ROUTE.items() if k != "name"},
                                                "root": str(root), **options})
 
 
 def test_conditions_are_frame_aligned_renderings_of_the_reference_poses(route_root):
-    passes = {c: SyntheticRouteSource(cond_config(route_root, condition=c)).load("test") for c in CONDITIONS}
-    database = SyntheticRouteSource(cond_config(route_root)).load("test")
+    passes = {c: SyntheticRouteDataset(cond_config(route_root, condition=c)).load("test") for c in CONDITIONS}
+    database = SyntheticRouteDataset(cond_config(route_root)).load("test")
     assert passes["day"].paths == database.paths  # day is the database pass itself
     images = {}
     for c, ds in passes.items():
@@ -311,17 +311,17 @@ def test_conditions_are_frame_aligned_renderings_of_the_reference_poses(route_ro
 def test_conditions_leave_the_route_and_its_cache_name_alone(route_root, tmp_path):
     base = cond_config(route_root)
     assert synthetic.route_params(cond_config(route_root, condition="snow")) == synthetic.route_params(base)
-    assert synthetic.route_root(build(SyntheticRouteSource.Config, {"condition": "dusk"})) == \
-        synthetic.route_root(build(SyntheticRouteSource.Config, {}))
+    assert synthetic.route_root(build(SyntheticRouteDataset.Config, {"condition": "dusk"})) == \
+        synthetic.route_root(build(SyntheticRouteDataset.Config, {}))
     # A route written before any condition, then a condition rendered beside it: the route's files stay the same.
     other = tmp_path / "r2"
     synthetic.ensure_route(cond_config(other))
     before = {p: p.read_bytes() for p in sorted((other / "test").rglob("*")) if p.is_file()}
-    SyntheticRouteSource(cond_config(other, condition="dusk")).load("test")
+    SyntheticRouteDataset(cond_config(other, condition="dusk")).load("test")
     assert {p: p.read_bytes() for p in sorted((other / "test").rglob("*")) if p.is_file()} == before
     # Rendering is deterministic.
     again = tmp_path / "r3"
-    SyntheticRouteSource(cond_config(again, condition="dusk")).load("test")
+    SyntheticRouteDataset(cond_config(again, condition="dusk")).load("test")
     for p in sorted((other / "conditions" / "dusk").rglob("*.png")):
         assert p.read_bytes() == (again / p.relative_to(other)).read_bytes()
 
@@ -331,15 +331,15 @@ def test_condition_options(route_root, tmp_path):
         cond_config(route_root, pass_name="queries", condition="night")
     with pytest.raises(RecipeError, match="expected one of 'day', 'dusk', 'night', 'snow' or null, got 'fog'"):
         cond_config(route_root, condition="fog")
-    assert SyntheticRouteSource(cond_config(route_root, condition="snow")).short_name == "route snow"
-    assert SyntheticRouteSource(cond_config(route_root)).short_name == "route RGB"
+    assert SyntheticRouteDataset(cond_config(route_root, condition="snow")).short_name == "route snow"
+    assert SyntheticRouteDataset(cond_config(route_root)).short_name == "route RGB"
     # A folder rendered by other parameters is refused with one line.
     folder = tmp_path / "r4"
-    SyntheticRouteSource(cond_config(folder, condition="night")).load("train")
+    SyntheticRouteDataset(cond_config(folder, condition="night")).load("train")
     params = folder / "conditions" / "night" / "params.json"
     params.write_text(json.dumps({**json.loads(params.read_text()), "condition_version": 0}))
     with pytest.raises(DataError, match="condition_version=0"):
-        SyntheticRouteSource(cond_config(folder, condition="night")).load("train")
+        SyntheticRouteDataset(cond_config(folder, condition="night")).load("train")
 
 
 # ------------------------------------------------------------------------------------------------ side by side

@@ -1,4 +1,4 @@
-"""The place recognition data sources: VPR names, CSV poses, KAIST passes, and every bad-input message."""
+"""The place recognition datasets: VPR names, CSV poses, KAIST passes, and every bad-input message."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ for _p in (_PLUGIN, _PLUGIN.parents[1]):  # the plugin, then the repository root
 from domadapt.config import build  # noqa: E402
 from domadapt.data.imageio import DepthNorm  # noqa: E402
 from domadapt.errors import DataError  # noqa: E402
-from domadapt_place.data import (CSVPosesSource, KAISTSource, VPRFolderSource, check_pass_headers,  # noqa: E402
+from domadapt_place.data import (CSVPosesDataset, KAISTDataset, VPRFolderDataset, check_pass_headers,  # noqa: E402
                                  parse_vpr_name)
 from domadapt_place.examples import write_csv_pass as csv_pass  # noqa: E402
 from domadapt_place.examples import write_png as png  # noqa: E402
@@ -26,7 +26,7 @@ from domadapt_place.examples import write_vpr_pass as vpr  # noqa: E402
 
 
 def source(root, **options):
-    return VPRFolderSource(build(VPRFolderSource.Config, {"root": str(root), **options}))
+    return VPRFolderDataset(build(VPRFolderDataset.Config, {"root": str(root), **options}))
 
 
 # -------------------------------------------------------------------------------------------- VPR names
@@ -158,7 +158,7 @@ def test_check_pass_headers_reads_headers_only(tmp_path, monkeypatch):
 
 
 def csv_source(root, **options):
-    return CSVPosesSource(build(CSVPosesSource.Config, {"root": str(root), **options}))
+    return CSVPosesDataset(build(CSVPosesDataset.Config, {"root": str(root), **options}))
 
 
 def test_csv_pass_with_and_without_frames(tmp_path):
@@ -233,7 +233,7 @@ def test_csv_missing_and_mixed(tmp_path):
 
 
 def kaist(root, **options):
-    return KAISTSource(build(KAISTSource.Config, {"root": str(root), **options}))
+    return KAISTDataset(build(KAISTDataset.Config, {"root": str(root), **options}))
 
 
 def test_kaist_passes_and_count_check(tmp_path):
@@ -262,7 +262,7 @@ def test_kaist_passes_and_count_check(tmp_path):
 
 
 def test_kaist_default_depth_and_missing_root(tmp_path):
-    assert KAISTSource.Config().depth == DepthNorm(rule="percentile")
+    assert KAISTDataset.Config().depth == DepthNorm(rule="percentile")
     with pytest.raises(DataError, match=r"poses CSV .*rgb_0900.csv does not exist.* or set root / rgb_csv"):
         kaist(tmp_path / "absent").load("test")
 
@@ -271,6 +271,6 @@ def test_sources_are_registered():
     from domadapt import registry
 
     registry.refresh()
-    for name, cls in (("vpr_folder", VPRFolderSource), ("csv_poses", CSVPosesSource),
-                      ("kaist_multispectral", KAISTSource)):
+    for name, cls in (("vpr_folder", VPRFolderDataset), ("csv_poses", CSVPosesDataset),
+                      ("kaist_multispectral", KAISTDataset)):
         assert registry.load("datasets", name) is cls

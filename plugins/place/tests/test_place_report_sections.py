@@ -17,7 +17,7 @@ from domadapt.config import build
 from domadapt.recipe import parse_recipe
 from domadapt.report import write_report
 from domadapt.tasks import TaskResult
-from domadapt_place.synthetic import SyntheticRouteSource, ensure_route
+from domadapt_place.synthetic import SyntheticRouteDataset, ensure_route
 from domadapt_place.task import PlaceRecognitionTask
 
 # 45 m of route, 32x48 px; DenseVLAD small enough for two CPU cores (one SIFT scale, 8 words, no PCA).
@@ -32,13 +32,13 @@ DENSEVLAD = {"name": "densevlad", "k": 8, "image_size": 32, "bin": 4, "scales": 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("route") / "r"
-    ensure_route(build(SyntheticRouteSource.Config, {**{k: v for k, v in ROUTE.items() if k != "name"},
+    ensure_route(build(SyntheticRouteDataset.Config, {**{k: v for k, v in ROUTE.items() if k != "name"},
                                                      "root": str(root), "pass_name": "database"}))
     data = {"name": "place", "seed": 0,
             "data": {"source": {**ROUTE, "root": str(root), "pass_name": "database"},
                      "target": {**ROUTE, "root": str(root), "pass_name": "queries"},
                      "image_size": [32, 48], "channels": 1},
-            "method": {"name": "identity"}, "losses": {}, "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
+            "method": {"name": "passthrough"}, "losses": {}, "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
             "task": {"name": "place_recognition", "descriptor": DENSEVLAD, "grid_queries": 3,
                      "protocols": ["raw", "adapted"], "directions": ["ab", "ba"]}}
     run_dir = tmp_path_factory.mktemp("place_report") / "run"
@@ -63,7 +63,7 @@ def test_the_plot_and_every_rows_grid_with_their_passes(tiny_run):
     grids = {k: f.caption for k, f in zip(result.rows, figures[1:])}
     assert grids["raw_ab"].startswith("raw, A→B: ") and "reference map: " in grids["raw_ab"]
     assert "queries: " in grids["raw_ab"] and "green within 10 m" in grids["raw_ab"]
-    assert grids["adapted_ba"].startswith("identity, B→A: ")
+    assert grids["adapted_ba"].startswith("passthrough, B→A: ")
     assert sections[0].text and "_queries.csv" in sections[0].text[0]
 
 

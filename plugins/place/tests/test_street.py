@@ -20,13 +20,13 @@ for _p in (_PLUGIN, _PLUGIN.parents[1]):  # the plugin, then the repository root
 from domadapt.config import build  # noqa: E402
 from domadapt_place import synthetic  # noqa: E402
 from domadapt_place.street import StreetOptions, StreetWorld  # noqa: E402
-from domadapt_place.synthetic import THERMAL_COUNTS, RouteWorld, SyntheticRouteSource  # noqa: E402
+from domadapt_place.synthetic import THERMAL_COUNTS, RouteWorld, SyntheticRouteDataset  # noqa: E402
 
 TINY = {"route_length": 150.0, "ref_spacing": 3.0, "query_spacing": 2.5, "image_size": [32, 48]}
 
 
 def config(**options):
-    return build(SyntheticRouteSource.Config, {**TINY, **options})
+    return build(SyntheticRouteDataset.Config, {**TINY, **options})
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +147,7 @@ def test_conditions_are_frame_aligned_relightings(route, condition):
 
 def test_a_short_route_builds(tmp_path):
     """The conformance example's 12 m route: shorter than one terrace and one lane stretch."""
-    options = SyntheticRouteSource.conformance_example(tmp_path)
-    ds = SyntheticRouteSource(build(SyntheticRouteSource.Config, {**options, "pass_name": "queries"})).load("test")
+    options = SyntheticRouteDataset.conformance_example(tmp_path)
+    ds = SyntheticRouteDataset(build(SyntheticRouteDataset.Config, {**options, "pass_name": "queries"})).load("test")
     assert len(ds) == 12 and (ds.header.bits, ds.header.height, ds.header.width) == (16, 32, 32)
     assert torch.is_tensor(ds[0][0]) and float(ds[0][0].std()) > 0

@@ -23,14 +23,14 @@ from domadapt.config import build  # noqa: E402
 from domadapt.data.imageio import DepthNorm  # noqa: E402
 from domadapt.errors import DataError, RecipeError  # noqa: E402
 from domadapt_place import synthetic  # noqa: E402
-from domadapt_place.data import CSVPosesSource, VPRFolderSource, parse_vpr_name  # noqa: E402
-from domadapt_place.synthetic import THERMAL_COUNTS, RouteWorld, SyntheticRouteSource  # noqa: E402
+from domadapt_place.data import CSVPosesDataset, VPRFolderDataset, parse_vpr_name  # noqa: E402
+from domadapt_place.synthetic import THERMAL_COUNTS, RouteWorld, SyntheticRouteDataset  # noqa: E402
 
 TINY = {"route_length": 60.0, "ref_spacing": 3.0, "query_spacing": 2.5, "image_size": [32, 48], "version": "v1"}
 
 
 def config(**options):
-    return build(SyntheticRouteSource.Config, {**TINY, **options})
+    return build(SyntheticRouteDataset.Config, {**TINY, **options})
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_names_parse_back_to_the_positions_written(route):
     world = RouteWorld(0, TINY["route_length"], tuple(TINY["image_size"]))
     for split in ("train", "test"):
         for pass_name in ("database", "queries"):
-            ds = SyntheticRouteSource(config(root=str(route), pass_name=pass_name)).load(split)
+            ds = SyntheticRouteDataset(config(root=str(route), pass_name=pass_name)).load(split)
             p = poses(route / split / pass_name)
             assert ds.names == p["filename"]
             np.testing.assert_array_equal(ds.positions, np.stack([p["x"], p["y"]], 1))
@@ -89,8 +89,8 @@ def test_names_parse_back_to_the_positions_written(route):
             assert ds.frames.tolist() == list(range(len(ds)))
             assert ds.target(3) == {"position": [p["x"][3], p["y"][3]], "frame": 3, "name": p["filename"][3]}
     # The same files through the plain VPR loader and the CSV loader (poses.csv has filename,x,y,frame).
-    vpr = VPRFolderSource(build(VPRFolderSource.Config, {"root": str(route), "pass_name": "queries"})).load("test")
-    via_csv = CSVPosesSource(build(CSVPosesSource.Config, {"root": str(route / "test" / "queries"),
+    vpr = VPRFolderDataset(build(VPRFolderDataset.Config, {"root": str(route), "pass_name": "queries"})).load("test")
+    via_csv = CSVPosesDataset(build(CSVPosesDataset.Config, {"root": str(route / "test" / "queries"),
                                                            "test_csv": "poses.csv"})).load("test")
     np.testing.assert_array_equal(vpr.positions, via_csv.positions)
     # The route spans its length: first and last reference within a spacing of its ends.
@@ -116,15 +116,15 @@ def test_thermal_pass_is_16bit_in_the_stated_range(route):
     assert raw.dtype == np.uint16
     assert raw.min() >= THERMAL_COUNTS[0] and raw.max() <= THERMAL_COUNTS[1]
     assert raw.max() - raw.min() > 1000  # the range is used, not one flat level
-    ds = SyntheticRouteSource(config(root=str(route), pass_name="queries")).load("test")
+    ds = SyntheticRouteDataset(config(root=str(route), pass_name="queries")).load("test")
     assert (ds.header.channels, ds.header.bits, ds.header.height, ds.header.width) == (1, 16, 32, 48)
     assert ds.depth == DepthNorm(rule="fixed", low=7000.0, high=9500.0)
     image, _ = ds[0]
     expected = (raw[0].astype(np.float32) - 7000) / 2500
     np.testing.assert_allclose(image[0].numpy(), expected, atol=1e-6)
-    ref = SyntheticRouteSource(config(root=str(route))).load("test")
+    ref = SyntheticRouteDataset(config(root=str(route))).load("test")
     assert (ref.header.channels, ref.header.bits) == (3, 8)
-    assert "not KAIST" in ref.description and "stand-in" in SyntheticRouteSource.description
+    assert "not KAIST" in ref.description and "stand-in" in SyntheticRouteDataset.description
 
 
 def _luminance(rgb: torch.Tensor) -> torch.Tensor:
@@ -155,7 +155,7 @@ def _features(images: torch.Tensor) -> np.ndarray:
 def test_places_are_recognisable_within_one_modality(route):
     """Nearest neighbour by raw pixels, reference pass vs a second RGB rendering of the query poses."""
     world = RouteWorld(0, TINY["route_length"], tuple(TINY["image_size"]))
-    ref = SyntheticRouteSource(config(root=str(route))).load("test")
+    ref = SyntheticRouteDataset(config(root=str(route))).load("test")
     p = poses(route / "test" / "queries")
     views = world._poses(p["s_m"], p["lateral_m"], p["yaw_deg"], p["zoom"], p["roll_deg"])
     second = torch.from_numpy(world.render_rgb(views, np.random.default_rng(5))).permute(0, 3, 1, 2) / 255.0
@@ -189,12 +189,12 @@ def test_interrupted_generation_leaves_no_route(tmp_path, monkeypatch):
 
 def test_existing_folder_of_other_parameters(route, tmp_path):
     with pytest.raises(DataError) as err:
-        SyntheticRouteSource(config(root=str(route), seed=4)).load("test")
+        SyntheticRouteDataset(config(root=str(route), seed=4)).load("test")
     assert str(err.value) == (f"{route / 'params.json'}: the route there was generated with seed=0, these options "
                               f"ask seed=4; delete {route} or set another root")
     (tmp_path / "other").mkdir()
     with pytest.raises(DataError, match="exists but holds no synthetic route"):
-        SyntheticRouteSource(config(root=str(tmp_path / "other"))).load("test")
+        SyntheticRouteDataset(config(root=str(tmp_path / "other"))).load("test")
 
 
 def test_config_checks():

@@ -20,8 +20,8 @@ from domadapt.cli import app
 from domadapt.config import build
 from domadapt.errors import DataError, RecipeError
 from domadapt.recipe import parse_recipe
-from domadapt_place.data import VPRFolderSource, parse_vpr_name
-from domadapt_place.synthetic import SyntheticRouteSource, ensure_route
+from domadapt_place.data import VPRFolderDataset, parse_vpr_name
+from domadapt_place.synthetic import SyntheticRouteDataset, ensure_route
 from domadapt_place.task import PlaceRecognitionTask
 
 # 60 m of route: 20 references (every 3 m) and 24 queries (every 2.5 m) of 32x48 px per split.
@@ -40,10 +40,10 @@ NO_TRAINING = {"device": "cpu", "epochs": 1, "decay_epochs": 0}
 
 def recipe(source: dict, target: dict, task: dict, method: dict | None = None, losses: dict | None = None,
            train: dict | None = None, image_size=(32, 48), channels: int = 1) -> dict:
-    """Plain recipe data; the identity method (nothing trained) unless ``method`` says otherwise."""
+    """Plain recipe data; the passthrough method (nothing trained) unless ``method`` says otherwise."""
     return {"name": "place", "seed": 0,
             "data": {"source": source, "target": target, "image_size": list(image_size), "channels": channels},
-            "method": method or {"name": "identity"}, "losses": losses or {}, "train": train or NO_TRAINING,
+            "method": method or {"name": "passthrough"}, "losses": losses or {}, "train": train or NO_TRAINING,
             "task": {"name": "place_recognition", **task}}
 
 
@@ -72,7 +72,7 @@ def csv_errors(rows: list[dict[str, str]]) -> np.ndarray:
 @pytest.fixture(scope="module")
 def route(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("route") / "r"
-    ensure_route(build(SyntheticRouteSource.Config, {k: v for k, v in route_pass(root, "database").items()
+    ensure_route(build(SyntheticRouteDataset.Config, {k: v for k, v in route_pass(root, "database").items()
                                                      if k != "name"}))
     return root
 
@@ -105,7 +105,7 @@ def test_identity_rows_are_percentages_ordered_by_n_and_distance(identity_run):
     assert rows["raw_ab"]["R@10"] == 100.0
 
 
-def test_identity_passes_and_directions(identity_run):
+def test_passthrough_passes_and_directions(identity_run):
     details = identity_run.task.details
     for key in ("raw_ab", "adapted_ab"):
         assert details[key]["reference"] == {"source": "route RGB", "domain": "A", "images": 20}
@@ -119,11 +119,11 @@ def test_identity_passes_and_directions(identity_run):
         assert details[key]["descriptor_info"]["vocabulary_size"] == 8
     assert identity_run.task.title == ("Place recognition, densevlad (%): reference→query; A: route RGB, "
                                        "B: route thermal-like")
-    assert identity_run.task.row_titles["adapted_ba"] == "identity, B→A"
+    assert identity_run.task.row_titles["adapted_ba"] == "passthrough, B→A"
 
 
 def test_identity_adapted_rows_equal_raw_rows(identity_run):
-    # The identity method encodes to [-1, 1] while raw gives [0, 1]; dense SIFT stretches every image to [0, 1]
+    # The passthrough method encodes to [-1, 1] while raw gives [0, 1]; dense SIFT stretches every image to [0, 1]
     # first, so the affine difference cancels and the rankings, hence every metric and every CSV, are the same.
     rows, details = identity_run.task.rows, identity_run.task.details
     for direction in ("ab", "ba"):
@@ -180,7 +180,7 @@ def test_pngs_and_metrics_json(identity_run):
         with Image.open(p) as im:
             assert im.format == "PNG" and min(im.size) > 50
     saved = json.loads((run_dir / "metrics.json").read_text())
-    assert saved["task"] == "place_recognition" and saved["method"] == "identity"
+    assert saved["task"] == "place_recognition" and saved["method"] == "passthrough"
     assert saved["rows"] == result.rows
     assert saved["columns"] == COLUMNS
     assert saved["details"]["raw_ab"]["per_query_csv"] == result.details["raw_ab"]["per_query_csv"]
@@ -317,8 +317,8 @@ def test_check_data_reads_no_image(tmp_path, monkeypatch):
     # The coverage check runs on every pass before training: from the names alone, never the pixels.
     far_queries(tmp_path)
     monkeypatch.setattr("domadapt_place.data_pass.read_image", lambda *a, **k: pytest.fail("an image was read"))
-    src = VPRFolderSource(build(VPRFolderSource.Config, {"root": str(tmp_path), "pass_name": "database"}))
-    tgt = VPRFolderSource(build(VPRFolderSource.Config, {"root": str(tmp_path), "pass_name": "queries"}))
+    src = VPRFolderDataset(build(VPRFolderDataset.Config, {"root": str(tmp_path), "pass_name": "database"}))
+    tgt = VPRFolderDataset(build(VPRFolderDataset.Config, {"root": str(tmp_path), "pass_name": "queries"}))
     small = {"ns": [1], "recall_ns": [1]}  # the 4 queries are the map in direction ba
     task = PlaceRecognitionTask(build(PlaceRecognitionTask.Config, {"uncovered": "keep", **small}))
     task.check_data(src, tgt)
@@ -351,7 +351,7 @@ def test_check_data_reads_no_image(tmp_path, monkeypatch):
 def test_bad_task_options_at_recipe_load(route, task, path, fragment):
     with pytest.raises(RecipeError) as e:
         parse_recipe(recipe(route_pass(route, "database"), route_pass(route, "queries"), task))
-    assert e.value.path == path
+    assert e.value.key_path == path
     assert fragment in str(e.value)
 
 
@@ -361,7 +361,7 @@ def test_a_map_smaller_than_the_largest_n_stops_before_training(tmp_path):
     run_dir = tmp_path / "run"
     with pytest.raises(RecipeError) as e:
         quiet_fit(vpr_recipe(tmp_path), run_dir)  # recall_ns [1, 5, 10] against 6 references
-    assert e.value.path.startswith("task.")
+    assert e.value.key_path.startswith("task.")
     assert not run_dir.exists()
 
 
@@ -427,7 +427,7 @@ def test_eval_refuses_to_change_the_method(mdi_run, tmp_path):
     out = tmp_path / "refused.json"
     with pytest.raises(RecipeError) as e:
         evaluate(mdi_run.run_dir, "place_recognition", device="cpu", overrides=["method.ngf=4"], out=out)
-    assert e.value.path == "method.ngf"
+    assert e.value.key_path == "method.ngf"
     assert "eval can change only task.* and data.*" in str(e.value)
     assert not out.exists() and not out.with_suffix("").exists()
 

@@ -18,8 +18,8 @@ and of the ``thermal`` load of a split are the same scene with the same label (`
 pairing is what the target-only upper bound and the per-image reports use; the unsupervised learners sample the
 two domains independently and never see it.
 
-Bad input is one :class:`~domadapt.errors.DataError` line naming the file and the fix. :meth:`MFNetSource.load`
-checks that the list file, every image and every label exist; :meth:`MFNetSource.check` also reads every image's
+Bad input is one :class:`~domadapt.errors.DataError` line naming the file and the fix. :meth:`MFNetDataset.load`
+checks that the list file, every image and every label exist; :meth:`MFNetDataset.check` also reads every image's
 header (size, channels) and decodes every label (single channel, same size as its image, ids 0-8). Reading an
 item checks the same things again, lazily, so a file changed after the check is still reported by name.
 """
@@ -37,11 +37,11 @@ import torch
 from PIL import Image
 from torch.utils.data import Dataset
 
-from domadapt.plugin import READ_ERRORS, DataError, DataSource, check_split, image_header, read_image
+from domadapt.plugin import READ_ERRORS, DataError, DomainDataset, check_split, image_header, read_image
 
 __all__ = ["CLASS_NAMES", "NUM_CLASSES", "SPLITS", "OPTIONAL_SPLITS", "MODALITIES", "MODALITY_CHANNELS",
            "MFNET_URL", "MFNET_IMAGE_SIZE", "Modality", "select_modality", "check_modality", "read_label",
-           "MFNetImages", "MFNetSource"]
+           "MFNetImages", "MFNetDataset"]
 
 # Class ids 0-8 of MFNet, in id order ("curve" is MFNet's spelling of the kerb class).
 CLASS_NAMES = ("unlabeled", "car", "person", "bike", "curve", "car_stop", "guardrail", "color_cone", "bump")
@@ -208,14 +208,18 @@ class MFNetImages(Dataset):
                 pass
 
 
-class MFNetSource(DataSource):
+class MFNetDataset(DomainDataset):
     """The MFNet RGB-thermal urban scenes (Ha et al., IROS 2017) from a local copy in the published layout.
 
     1,569 images of 480x640 (820 by day, 749 by night), each RGB + thermal in one 4-channel PNG, with pixel labels
     of nine classes (:data:`CLASS_NAMES`). ``modality`` picks what the images give: ``rgb`` (channels 0-2),
     ``thermal`` (channel 3) or ``rgbt`` (all four). The splits are the published lists ``train.txt``, ``val.txt``,
     ``test.txt`` and, where present, ``test_day.txt`` / ``test_night.txt``.
+
+    Registered as ``mfnet_rgbt`` (formerly ``mfnet``, which now names only the segmentation net).
     """
+
+    former_names = ("mfnet",)
 
     @dataclass
     class Config:
@@ -296,7 +300,7 @@ class MFNetSource(DataSource):
             ValueError: for a split not in :attr:`splits`.
             DataError: when the root, the list file, an image or a label is missing (one line naming it).
         """
-        check_split(split, "the mfnet source", self.splits)
+        check_split(split, "the mfnet_rgbt dataset", self.splits)
         modality = check_modality(self.config.modality)
         names = self._read_list(split)
         return MFNetImages(self.root, split, names, self.list_file(split), modality,

@@ -18,8 +18,8 @@ if TYPE_CHECKING:
 
 
 def short_name(source: Any) -> str:
-    """A source's name in messages and titles: its ``short_name``, else its class name without ``Source``."""
-    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Source")
+    """A source's name in messages and titles: its ``short_name``, else its class name without ``Dataset``."""
+    return getattr(source, "short_name", None) or type(source).__name__.removesuffix("Dataset")
 
 
 def describe_split(source: Any, split: str, domain: str) -> str:

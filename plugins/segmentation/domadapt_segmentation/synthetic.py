@@ -12,7 +12,7 @@ Where its parts are:
   stops, clutter);
 * the renderings: :mod:`.driving_rgb` (by day and by night) and :mod:`.driving_thermal` (temperatures and the
   microbolometer), sharing the pixel helpers of :mod:`.driving_image`;
-* here: which scenes are by night, :func:`render_scene` and the source, :class:`SyntheticDrivingSource`.
+* here: which scenes are by night, :func:`render_scene` and the source, :class:`SyntheticDrivingDataset`.
 
 The two renderings share every edge and shape but not their intensities (a black car is dark in RGB and bright
 in thermal, the bright sky is the darkest thing in thermal), so a segmenter trained on RGB does poorly on raw
@@ -34,14 +34,14 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from domadapt.plugin import DataSource, bounded, check_split
+from domadapt.plugin import DomainDataset, bounded, check_split
 
 from .data import CLASS_NAMES, NUM_CLASSES, SPLITS, Modality, check_modality
 from .driving_rgb import render_rgb
 from .driving_scene import _Layout
 from .driving_thermal import render_thermal
 
-__all__ = ["SyntheticDrivingSource", "SyntheticDrivingScenes", "Scene", "render_scene", "render_mask",
+__all__ = ["SyntheticDrivingDataset", "SyntheticDrivingScenes", "Scene", "render_scene", "render_mask",
            "scene_is_night", "DESCRIPTION", "NIGHT_SHARE"]
 
 Version = Literal["v1", "v2"]
@@ -161,7 +161,7 @@ class SyntheticDrivingScenes(Dataset):
         return torch.from_numpy(np.ascontiguousarray(image, np.float32)), torch.from_numpy(sc.mask.astype(np.int64))
 
 
-class SyntheticDrivingSource(DataSource):
+class SyntheticDrivingDataset(DomainDataset):
     """Synthetic driving scenes with MFNet's nine classes: a stand-in for the MFNet dataset, not real data.
 
     Every scene is rendered as an RGB image and as a thermal-like image from the same geometry, by day or by

@@ -56,7 +56,7 @@ def row_title(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: st
     """The printed title of a row: the protocol (the method for ``adapted``), the net's, the split's."""
     title = {"source_only": "Source only", "target_only": "Target only"}.get(protocol)
     if title is None:
-        title = {"cyclegan": "CycleGAN", "mdi": "MDI", "identity": "Identity"}.get(env.method_name,
+        title = {"cyclegan": "CycleGAN", "mdi": "MDI", "passthrough": "Passthrough"}.get(env.method_name,
                                                                                  env.method_name)
     if len(cfg.nets) > 1:
         title = f"{NET_TITLES.get(net, net)} {title}"

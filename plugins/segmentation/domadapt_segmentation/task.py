@@ -181,7 +181,7 @@ class SegmentationTask(Task):
         return {"name": "segmentation_conformance", "seed": 0,
                 "data": {"source": {**scenes, "modality": "rgb"}, "target": {**scenes, "modality": "thermal"},
                          "image_size": [32, 32], "load_size": [32, 48], "channels": 3},
-                "method": {"name": "identity"}, "losses": {},
+                "method": {"name": "passthrough"}, "losses": {},
                 "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
                 "task": {"epochs": 1, "batch_size": 4, "overlays": 2, "repeats": 1, "test_splits": ["test"]}}
 

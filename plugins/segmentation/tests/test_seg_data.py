@@ -1,4 +1,4 @@
-"""The MFNet data source: its layout, the modalities, the item contract, and every bad-input message."""
+"""The MFNet dataset: its layout, the modalities, the item contract, and every bad-input message."""
 
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ for _p in (_PLUGIN, _PLUGIN.parents[1]):  # the plugin, then the repository root
 
 from domadapt.config import build  # noqa: E402
 from domadapt.errors import DataError, RecipeError  # noqa: E402
-from domadapt_segmentation.data import (CLASS_NAMES, MFNET_URL, SPLITS, MFNetSource, read_label,  # noqa: E402
+from domadapt_segmentation.data import (CLASS_NAMES, MFNET_URL, SPLITS, MFNetDataset, read_label,  # noqa: E402
                                         select_modality)
 from domadapt_segmentation.examples import NAMES, H, W, label, rgbt, write_root  # noqa: E402
 
 
-def source(root: Path, **options) -> MFNetSource:
-    return MFNetSource(build(MFNetSource.Config, {"root": str(root), **options}))
+def source(root: Path, **options) -> MFNetDataset:
+    return MFNetDataset(build(MFNetDataset.Config, {"root": str(root), **options}))
 
 
 @pytest.fixture
@@ -45,13 +45,13 @@ def one_line_error(fn, *args) -> str:
 def test_source_attributes():
     assert CLASS_NAMES == ("unlabeled", "car", "person", "bike", "curve", "car_stop", "guardrail", "color_cone",
                            "bump")
-    assert MFNetSource.num_classes == 9 and MFNetSource.class_names == CLASS_NAMES
-    assert MFNetSource.splits == SPLITS == ("train", "val", "test", "test_day", "test_night")
-    assert "MFNet" in MFNetSource.description and "\n" not in MFNetSource.description
-    c = MFNetSource.Config()
+    assert MFNetDataset.num_classes == 9 and MFNetDataset.class_names == CLASS_NAMES
+    assert MFNetDataset.splits == SPLITS == ("train", "val", "test", "test_day", "test_night")
+    assert "MFNet" in MFNetDataset.description and "\n" not in MFNetDataset.description
+    c = MFNetDataset.Config()
     assert (c.root, c.modality) == ("data/mfnet", "rgb")
     with pytest.raises(RecipeError, match="modality"):
-        build(MFNetSource.Config, {"modality": "infrared"})
+        build(MFNetDataset.Config, {"modality": "infrared"})
 
 
 @pytest.mark.parametrize("modality, channels", [("rgb", (0, 1, 2)), ("thermal", (3,)), ("rgbt", (0, 1, 2, 3))])
@@ -97,8 +97,8 @@ def test_check_passes_and_returns_the_split(root):
 
 
 def test_unknown_split_is_a_value_error(root):
-    with pytest.raises(ValueError, match="unknown split 'night' for the mfnet source; expected one of train, val, "
-                                         "test, test_day, test_night"):
+    with pytest.raises(ValueError, match="unknown split 'night' for the mfnet_rgbt dataset; expected one of train, "
+                                         "val, test, test_day, test_night"):
         source(root).load("night")
     with pytest.raises(ValueError, match="unknown split"):
         source(root).check("night")
@@ -237,8 +237,8 @@ def test_a_file_changed_after_the_check_is_caught_when_read(root):
 def test_sources_are_registered():
     from domadapt import registry
 
-    from domadapt_segmentation.synthetic import SyntheticDrivingSource
+    from domadapt_segmentation.synthetic import SyntheticDrivingDataset
 
     registry.refresh()
-    assert registry.load("datasets", "mfnet") is MFNetSource
-    assert registry.load("datasets", "synthetic_driving") is SyntheticDrivingSource
+    assert registry.load("datasets", "mfnet_rgbt") is MFNetDataset
+    assert registry.load("datasets", "synthetic_driving") is SyntheticDrivingDataset

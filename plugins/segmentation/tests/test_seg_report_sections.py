@@ -26,7 +26,7 @@ def tiny_run(tmp_path_factory) -> Path:
     data = {"name": "seg", "seed": 0,
             "data": {"source": {**SCENES, "modality": "rgb"}, "target": {**SCENES, "modality": "thermal"},
                      "image_size": [32, 32], "load_size": [32, 48], "channels": 3},
-            "method": {"name": "identity"}, "losses": {}, "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
+            "method": {"name": "passthrough"}, "losses": {}, "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
             "task": {"name": "segmentation", **TASK}}
     run_dir = tmp_path_factory.mktemp("seg_report") / "run"
     fit(parse_recipe(data), run_dir, show_progress=False, log=lambda _: None)
@@ -47,7 +47,7 @@ def test_overlays_with_their_legend_and_iou_bars_per_split(tiny_run):
                                               for s in ("test", "test_night")]
     overlay = figures[0].caption
     assert "target test split, 2 of its 4 images" in overlay and "ground truth" in overlay
-    assert "(Source only, Identity, Target only; the MFNet head of seed 0)" in overlay
+    assert "(Source only, Passthrough, Target only; the MFNet head of seed 0)" in overlay
     assert "legend under the grid names the colour of every class" in overlay
     bars = figures[2:]
     assert len(bars) == 2 and all(f.png is not None for f in bars)

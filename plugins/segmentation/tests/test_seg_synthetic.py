@@ -17,17 +17,17 @@ for _p in (_PLUGIN, _PLUGIN.parents[1]):  # the plugin, then the repository root
 from domadapt.config import build  # noqa: E402
 from domadapt.errors import RecipeError  # noqa: E402
 from domadapt_segmentation import data, synthetic  # noqa: E402
-from domadapt_segmentation.synthetic import SyntheticDrivingSource, render_mask, render_scene  # noqa: E402
+from domadapt_segmentation.synthetic import SyntheticDrivingDataset, render_mask, render_scene  # noqa: E402
 
 SMALL = {"size": [48, 64], "train": 12, "val": 6, "test": 10}
 
 
-def source(**options) -> SyntheticDrivingSource:
-    return SyntheticDrivingSource(build(SyntheticDrivingSource.Config, options))
+def source(**options) -> SyntheticDrivingDataset:
+    return SyntheticDrivingDataset(build(SyntheticDrivingDataset.Config, options))
 
 
 def test_source_attributes():
-    s = SyntheticDrivingSource()
+    s = SyntheticDrivingDataset()
     assert s.description.startswith("synthetic driving scenes (a stand-in for the MFNet dataset")
     assert "\n" not in s.description
     assert synthetic.CLASS_NAMES is data.CLASS_NAMES and s.class_names == data.CLASS_NAMES and s.num_classes == 9
@@ -87,14 +87,14 @@ def test_test_is_test_day_and_test_night():
 
 
 def test_train_mixes_day_and_night_like_mfnet():
-    ds = SyntheticDrivingSource().load("train")
+    ds = SyntheticDrivingDataset().load("train")
     share = np.mean([ds.is_night(i) for i in range(len(ds))])
     assert 0.35 < share < 0.6
     assert all(ds.name(i) == f"train_{i:05d}{'N' if ds.is_night(i) else 'D'}" for i in (0, 1, 2))
 
 
 def test_every_class_appears_in_the_default_train_split():
-    ds = SyntheticDrivingSource().load("train")
+    ds = SyntheticDrivingDataset().load("train")
     counts = np.zeros(9, np.int64)
     for i in range(len(ds)):
         counts += np.bincount(ds.target(i).flatten().numpy(), minlength=9)
@@ -107,7 +107,7 @@ def test_every_class_appears_in_the_default_train_split():
 def test_versions_share_the_layouts_and_differ_in_the_lens():
     """v1 is the wide lens every table was measured on; v2 sees the same world through a 40-46 degree lens."""
     v1, v2 = (source(version=v, **SMALL).load("train") for v in ("v1", "v2"))
-    assert SyntheticDrivingSource().config.version == "v1" and "version v2 (a 40-46 degree lens)" in v2.description
+    assert SyntheticDrivingDataset().config.version == "v1" and "version v2 (a 40-46 degree lens)" in v2.description
     assert "version v1 (a 64-71 degree lens)" in source(**SMALL).load("val").description
     assert v1.fov is None and v2.fov == (40.0, 46.0)
     assert np.array_equal(v1[2][1].numpy(), render_scene(0, "train", 2, (48, 64)).mask)  # v1: the old renderer
@@ -159,17 +159,17 @@ def test_the_renderings_differ_in_their_intensities():
 ])
 def test_bad_options_name_the_option(options, key):
     with pytest.raises(RecipeError, match=key):
-        build(SyntheticDrivingSource.Config, options)
+        build(SyntheticDrivingDataset.Config, options)
 
 
 def test_bad_options_built_directly_are_value_errors():
-    bad = SyntheticDrivingSource.Config(size=[20, 64])
+    bad = SyntheticDrivingDataset.Config(size=[20, 64])
     with pytest.raises(ValueError, match=r"size \[20, 64\] must be \[height, width\], each at least 32"):
         bad.check()
     with pytest.raises(ValueError, match="size"):
-        SyntheticDrivingSource(bad).load("train")
+        SyntheticDrivingDataset(bad).load("train")
     with pytest.raises(ValueError, match="modality 'x' must be one of rgb, thermal, rgbt"):
-        SyntheticDrivingSource(SyntheticDrivingSource.Config(modality="x")).check("train")
+        SyntheticDrivingDataset(SyntheticDrivingDataset.Config(modality="x")).check("train")
 
 
 def test_unknown_split_and_check():

@@ -30,12 +30,12 @@ COLUMNS = list(TABLE_TITLES.values()) + ["avg", "mIoU"]
 
 def recipe(task: dict | None = None, method: dict | None = None, losses: dict | None = None,
            train: dict | None = None, source: dict | None = None, target: dict | None = None) -> dict:
-    """Plain recipe data; the identity method (nothing trained) unless ``method`` says otherwise."""
+    """Plain recipe data; the passthrough method (nothing trained) unless ``method`` says otherwise."""
     return {"name": "seg", "seed": 0,
             "data": {"source": source or {**SCENES, "modality": "rgb"},
                      "target": target or {**SCENES, "modality": "thermal"},
                      "image_size": [32, 32], "load_size": [32, 48], "channels": 3},
-            "method": method or {"name": "identity"}, "losses": losses or {}, "train": train or NO_TRAINING,
+            "method": method or {"name": "passthrough"}, "losses": losses or {}, "train": train or NO_TRAINING,
             "task": {"name": "segmentation", **HEAD, **(task or {})}}
 
 
@@ -64,7 +64,7 @@ def test_rows_follow_table_two(identity_run):
         assert [c for c in COLUMNS if c in row] == list(row) and {"unlab", "avg", "mIoU"} <= set(row), key
         assert all(0.0 <= v <= 100.0 for v in row.values()), key
     titles = result.task.row_titles
-    assert titles["source_only"] == "Source only" and titles["adapted.night"] == "Identity (night)"
+    assert titles["source_only"] == "Source only" and titles["adapted.night"] == "Passthrough (night)"
 
 
 def test_the_class_average_is_the_mean_of_the_nine_columns(identity_run):
@@ -99,7 +99,7 @@ def test_repeats_give_a_spread(tmp_path):
 
 
 def test_identity_adapted_equals_source_only(identity_run):
-    # With the identity method, "adapted" trains on the same raw source images with the same seed.
+    # With the passthrough method, "adapted" trains on the same raw source images with the same seed.
     _, result = identity_run
     rows = result.task.rows
     for suffix in ("", ".day", ".night"):
@@ -261,8 +261,8 @@ def test_cli_fit_on_a_missing_mfnet_root_is_one_line_and_no_run_directory(tmp_pa
     import yaml
 
     root = tmp_path / "nowhere"
-    data = recipe(source={"name": "mfnet", "root": str(root), "modality": "rgb"},
-                  target={"name": "mfnet", "root": str(root), "modality": "thermal"})
+    data = recipe(source={"name": "mfnet_rgbt", "root": str(root), "modality": "rgb"},
+                  target={"name": "mfnet_rgbt", "root": str(root), "modality": "thermal"})
     path = tmp_path / "r.yaml"
     path.write_text(yaml.safe_dump(data))
     res = CliRunner().invoke(app, ["fit", str(path), "--out", str(tmp_path / "run"), "-q"])
@@ -286,8 +286,8 @@ def test_a_label_with_an_id_outside_the_classes_stops_fit_naming_the_file(tmp_pa
         Image.fromarray(label).save(root / "labels" / f"{name}.png")
     (root / "train.txt").write_text("a\nb\nc\nd\n")
     (root / "test.txt").write_text("e\nf\n")
-    data = recipe({"test_splits": ["test"]}, source={"name": "mfnet", "root": str(root), "modality": "rgb"},
-                  target={"name": "mfnet", "root": str(root), "modality": "thermal"})
+    data = recipe({"test_splits": ["test"]}, source={"name": "mfnet_rgbt", "root": str(root), "modality": "rgb"},
+                  target={"name": "mfnet_rgbt", "root": str(root), "modality": "thermal"})
     with pytest.raises(DataError, match=r"e\.png holds class id 12"):
         quiet_fit(data, tmp_path / "run")
     assert not (tmp_path / "run").exists()

@@ -1,4 +1,4 @@
-"""Which plugins the reference lists and their sections: the plugin groups in the order shown, the plugins of the
+"""Which plugins the catalog lists and their sections: the plugin groups in the order shown, the plugins of the
 repository's distributions (:data:`DISTRIBUTIONS`) with their objects, and one options table per plugin."""
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ from .. import registry
 from .docstrings import _markdown, _own_doc, _summary
 from .tables import _config_section
 
-# The distributions of this repository; a plugin of any other distribution is left out of the reference.
+# The distributions of this repository; a plugin of any other distribution is left out of the catalog.
 DISTRIBUTIONS = ("domadapt", "domadapt-digits", "domadapt-disentangle", "domadapt-place", "domadapt-segmentation")
 
-# Plugin groups in the order the reference shows them, each with its title and where a recipe names its plugins.
+# Plugin groups in the order the catalog shows them, each with its title and where a recipe names its plugins.
 _GROUPS = (
     ("methods", "Method plugins", "named by `method.name`"),
     ("losses", "Loss plugins", "named by the keys of `losses` (or their `use`)"),
-    ("datasets", "Dataset plugins (data sources)",
+    ("datasets", "Dataset plugins",
      "named by `name` in `data.source`, `data.target` and `data.domains`"),
     ("tasks", "Task plugins", "named by `task.name`"),
     ("transforms", "Transform plugins", "named by `name` in the items of `data.augment`"),

@@ -1,4 +1,4 @@
-"""The recipe's own sections of the reference: the top level, ``data``, ``method``, ``losses``, ``train`` and
+"""The recipe's own sections of the catalog: the top level, ``data``, ``method``, ``losses``, ``train`` and
 ``task``, from the recipe schema (:mod:`domadapt.recipe.schema`)."""
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ def _recipe_sections() -> list[str]:
 
     blocks += ["## `data`"]
     blocks += _config_section(DataConfig, "data", 3)
-    blocks += ["### Data sources: `data.source`, `data.target`, `data.domains`",
-               "Each data source is a mapping: `name` picks a dataset of "
+    blocks += ["### Datasets: `data.source`, `data.target`, `data.domains`",
+               "Each domain's dataset is a mapping: `name` picks a plugin of "
                f"{_link(groups['datasets'])}; every other key is an option of that dataset (its table there).",
                _spec_table([("name", "str", "required", "", "a registered dataset")])]
     blocks += ["### Augmentations: the items of `data.augment`",

@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import dataclasses
 import fnmatch
 import functools
 import importlib.metadata
-import inspect
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Iterator, TypeVar
 
@@ -26,8 +23,7 @@ try:
 except ImportError:  # pragma: no cover - the tests set it to None instead
     entrypoints = None
 
-from domadapt.config import build, key_path, show, to_dict
-from domadapt.errors import PluginError, RecipeError
+from domadapt.errors import PluginError, deprecated, renamed_attribute
 
 # The groups a recipe names plugins of; a plugin distribution may declare groups of its own (its plugins'
 # plugins, such as the place task's descriptors) as entry points of GROUPS_GROUP: name = the kind, value = a
@@ -39,15 +35,13 @@ AUTOLOAD_ENV = "DOMADAPT_NO_PLUGIN_AUTOLOAD"
 CORE_DISTRIBUTION = "domadapt"
 LOCAL = "<local>"
 UNKNOWN_DISTRIBUTION = "<unknown distribution>"
-_NAMED = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)  # can be passed by keyword
-_POSITIONAL = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
 T = TypeVar("T")
 
 
 @dataclass(frozen=True)
 class PluginGroup:
     """What a distribution says about an entry-point group it declares (``domadapt.groups``): a title and where a
-    recipe names its plugins, for the reference (docs/reference.md) and ``domadapt plugins``."""
+    recipe names its plugins, for the reference (docs/catalog.md) and ``domadapt plugins``."""
 
     title: str
     named_by: str
@@ -66,7 +60,7 @@ class PluginRecord:
 
 
 @dataclass
-class ScanReport:
+class ScanResult:
     """What one group holds, without raising for conflicts: every claim sorted by name then distribution (failed
     imports carry their error), the conflicting names' claims, and whether third-party entry points were scanned."""
 
@@ -281,10 +275,31 @@ def _conflict_message(group: str, name: str, records: list[PluginRecord]) -> str
     return f"plugin name {name!r} in group {group} is claimed by more than one distribution: {claims}; {hint}"
 
 
+def _former(group: str, name: str, unique: dict[str, _Entry]) -> str | None:
+    """The registered name of the plugin that lists ``name`` in its ``former_names`` (a renamed plugin), if one
+    does; each plugin of the group is imported to ask it (only when ``name`` is not registered)."""
+    renamed = [new for new, e in sorted(unique.items()) if name in getattr(e.outcome[0], "former_names", ())]
+    return renamed[0] if len(renamed) == 1 else None
+
+
+def current_name(kind: str, name: str) -> str:
+    """The name a plugin called ``name`` goes by now: ``name`` itself when it is registered (or unknown), else the
+    renamed plugin's new name, with a one-line deprecation message."""
+    group = _group(kind)
+    unique, conflicts = _index(group)
+    new = _former(group, name, unique) if name not in unique and name not in conflicts else None
+    if new is None:
+        return name
+    deprecated(f"{_noun(group, name)} is now called {new!r}; the old name still works but will be removed")
+    return new
+
+
 def _resolve(group: str, name: str) -> _Entry:
     unique, conflicts = _index(group)
     if name in conflicts:
         raise PluginError(_conflict_message(group, name, conflicts[name]), group=group, name=name)
+    if name not in unique and _former(group, name, unique) is not None:
+        return unique[current_name(_kind(group), name)]
     if name not in unique:
         available = ", ".join(sorted(set(unique) | set(conflicts))) or "(none)"
         hint = "" if autoload_enabled() else (f" (entry points of distributions other than {CORE_DISTRIBUTION} are "
@@ -372,97 +387,18 @@ def load(kind: str, name: str) -> Any:
                       f"{r.error}", group=group, name=name) from exc
 
 
-def create(kind: str, name: str, config: Any = None, **options: Any) -> Any:
-    """Loads plugin ``name`` of ``kind``, builds its ``Config`` as a recipe would and returns ``cls(config)``.
-
-    :func:`domadapt.config.build` builds it from ``config`` (a mapping, or a ``Config`` instance, checked again)
-    with the ``options`` that name ``Config`` fields laid over it, so a bad option (and a loss's ``check_config``)
-    raises the recipe's :class:`~domadapt.errors.RecipeError` at ``<kind>.<name>.<key>``. Other options go to the
-    constructor where it takes them: ``create("methods", "mdi", ngf=32, channels=1)`` is
-    ``MDIMethod(Config(ngf=32), channels=1)``. A plugin without ``Config`` takes no options from a mapping
-    ``config`` (a non-empty one is the recipe's "takes no options" :class:`~domadapt.errors.RecipeError`) and is
-    called with the keyword options (and ``config=config`` for any other ``config``), checked against its
-    signature; a mismatch, or a plugin that is not callable, is a :class:`~domadapt.errors.PluginError`.
-    """
-    group = _group(kind)
-    obj, what = load(group, name), _noun(group, name)
-    if not callable(obj):
-        raise PluginError(f"{what} is a {type(obj).__name__} instance, not callable; use load() to get it", group, name)
-    try:
-        signature: inspect.Signature | None = inspect.signature(obj)
-    except (TypeError, ValueError):
-        signature = None
-    parameters = [] if signature is None else list(signature.parameters.values())
-    config_cls = getattr(obj, "Config", None)
-    if config_cls is None:
-        if isinstance(config, Mapping):
-            # Options as a recipe gives them: a plugin without a Config takes none, as the recipe loader says.
-            if config:
-                raise RecipeError(f"{what} takes no options, got {', '.join(sorted(show(k) for k in config))}",
-                                  key_path(_kind(group), name))
-            config = None
-        options = options if config is None else {"config": config, **options}
-        try:
-            if signature is not None:
-                signature.bind(**options)
-        except TypeError as exc:
-            accepted = ", ".join(p.name for p in parameters if p.kind in _NAMED) or "(none)"
-            raise PluginError(f"cannot create {what} with options {sorted(options)}: {exc}; accepted options: "
-                              f"{accepted}", group, name) from exc
-        return obj(**options)
-    if not (isinstance(config_cls, type) and dataclasses.is_dataclass(config_cls)):
-        raise PluginError(f"{what} has a Config that is not a dataclass ({show(config_cls)}); "
-                          "see docs/plugins.md for how options are declared", group, name)
-
-    path = key_path(_kind(group), name)
-    build_cls = type(config) if isinstance(config, config_cls) else config_cls
-    fields = {f.name for f in dataclasses.fields(build_cls) if f.init}
-    if isinstance(config, config_cls):  # as plain data, to be checked again as a recipe's would
-        data = {k: v for k, v in to_dict(config).items() if k in fields}
-    elif config is None or isinstance(config, Mapping):
-        data = dict(config or {})
-    else:
-        raise RecipeError(f"expected a {config_cls.__qualname__} or a mapping of its options, got {show(config)}",
-                          path)
-    # The constructor's keyword arguments beside the config (its first positional parameter); None: it takes any.
-    extra_names = None
-    if signature is not None and not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
-        first = next((p for p in parameters if p.kind in _POSITIONAL), None)
-        extra_names = [p.name for p in parameters if p is not first and p.kind in _NAMED]
-    extras, unknown = {}, []
-    for key, value in options.items():
-        if key in fields:
-            data[key] = to_dict(value)
-        elif extra_names is None or key in extra_names:
-            extras[key] = value
-        else:
-            unknown.append(key)
-            data[key] = value  # the builder names it, as in a recipe
-    try:
-        built = build(build_cls, data, path)
-    except RecipeError as exc:
-        if extra_names and exc.path in {key_path(path, k) for k in unknown}:
-            raise RecipeError(f"{exc.message}; the constructor of {what} also takes {', '.join(extra_names)}",
-                              exc.path) from None
-        raise
-    check_config = getattr(obj, "check_config", None) if group == GROUPS["losses"] else None
-    if callable(check_config):
-        check_config(built, path, None)
-    return obj(built, **extras)
-
-
 def distribution_of(kind: str, name: str) -> str:
     """Returns the distribution that declares plugin ``name`` of ``kind`` (``"<local>"`` if registered in-process)."""
     return _resolve(_group(kind), name).record.distribution
 
 
-def scan(kind: str) -> ScanReport:
-    """Returns a :class:`ScanReport` of the group of ``kind``; conflicts are reported, not raised."""
+def scan(kind: str) -> ScanResult:
+    """Returns a :class:`ScanResult` of the group of ``kind``; conflicts are reported, not raised."""
     group = _group(kind)
     unique, conflicts = _index(group)
     records = [_broken.get((group, n), e.record) for n, e in unique.items()]
     records += [r for rs in conflicts.values() for r in rs]
-    return ScanReport(group, sorted(records, key=lambda r: (r.name, r.distribution)), conflicts, autoload_enabled())
+    return ScanResult(group, sorted(records, key=lambda r: (r.name, r.distribution)), conflicts, autoload_enabled())
 
 
 def describe() -> dict[str, list[tuple[str, str]]]:
@@ -493,3 +429,16 @@ def check_all(kind: str | None = None) -> tuple[list[PluginRecord], list[PluginR
             else:
                 ok.append(entry.record)
     return ok, bad
+
+_RENAMED = {"ScanReport": "ScanResult"}  # old name -> new name; the old one still imports, with a message
+
+
+def __getattr__(name: str):
+    return renamed_attribute(__name__, globals(), _RENAMED, name)
+
+
+from domadapt.registry.building import create  # noqa: E402 - it builds on the lookups above
+
+__all__ = ["PluginGroup", "PluginRecord", "ScanResult", "groups", "group_info", "autoload_enabled", "refresh",
+           "current_name", "register", "temporary", "list_names", "load", "create", "distribution_of", "scan",
+           "describe", "broken", "check_all", "CORE_KINDS", "GROUPS", "GROUPS_GROUP", "AUTOLOAD_ENV"]

@@ -1,4 +1,4 @@
-"""Docstrings as the reference reads them: an object's own docstring, its prose and Google-style sections
+"""Docstrings as the catalog reads them: an object's own docstring, its prose and Google-style sections
 (``Attributes:``, ``Config:``, ...), its first paragraph, and reStructuredText markup turned into Markdown."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Types, values and bounds of config fields as the reference's table cells show them: a field's type by a readable
+"""Types, values and bounds of config fields as the catalog's table cells show them: a field's type by a readable
 name, a default in YAML's flow style, the range of a :func:`~domadapt.config.bounded` field."""
 
 from __future__ import annotations

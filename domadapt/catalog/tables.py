@@ -1,4 +1,4 @@
-"""The reference's Markdown tables: one row per key of a config dataclass (type, default, bounds, description), the
+"""The catalog's Markdown tables: one row per key of a config dataclass (type, default, bounds, description), the
 section of a config with its nested dataclasses below it, and links to headings."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The identity method: raw images, no learning. It gives the paper's *source only* and *target only* rows."""
+"""The passthrough method: raw images, no learning. It gives the paper's *source only* and *target only* rows."""
 
 from __future__ import annotations
 
@@ -7,9 +7,10 @@ import torch
 from .base import MODEL_RANGE, Method
 
 
-class IdentityMethod(Method):
+class PassthroughMethod(Method):
     """``encode(x, domain) = x``."""
 
+    former_names = ("identity",)  # renamed: "identity" is CycleGAN's loss
     trainable = False
     output_range = MODEL_RANGE  # the prepared images themselves
     domain_count = (2, None)

@@ -1,4 +1,4 @@
-"""The generated recipe reference: the checked-in docs/reference.md is current, and types, defaults, bounds and
+"""The generated catalog: the checked-in docs/catalog.md is current, and types, defaults, bounds and
 descriptions are rendered as documented."""
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from domadapt.config import bounded
 from domadapt.errors import PluginError
 from domadapt.recipe import DataConfig, TrainConfig
 from domadapt.methods.base import Context
-from domadapt.reference import (COMMAND, CONTEXT_TENSORS, DISTRIBUTIONS, bounds_text, docstring_entries, field_rows,
-                                render_reference, tensor_docs, type_text, value_text)
+from domadapt.catalog import (COMMAND, CONTEXT_TENSORS, DISTRIBUTIONS, bounds_text, docstring_entries, field_rows,
+                                render_catalog, tensor_docs, type_text, value_text)
 
-REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "reference.md"
+REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "catalog.md"
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def rendered():
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv(registry.AUTOLOAD_ENV, raising=False)
         registry.refresh()
-        yield render_reference()
+        yield render_catalog()
     registry.refresh()
 
 
@@ -157,7 +157,7 @@ def test_plugins_of_other_distributions_are_skipped(real_plugins, monkeypatch, r
     monkeypatch.setattr(registry, "_iter_entry_points", with_foreign)
     registry.refresh()
     assert "mdi" in registry.scan("methods").conflicts
-    assert render_reference() == rendered
+    assert render_catalog() == rendered
 
 
 @dataclass(eq=False)
@@ -204,7 +204,7 @@ def test_the_context_tensors_section_lists_every_method_and_loss(real_plugins, r
     assert f"- [{CONTEXT_TENSORS}](#context-tensors)" in rendered
     methods = _repository_plugins("methods")
     losses = _repository_plugins("losses")
-    assert {"mdi", "cyclegan", "fdn", "identity"} <= {name for name, _ in methods}
+    assert {"mdi", "cyclegan", "fdn", "passthrough"} <= {name for name, _ in methods}
     for name, method in methods:
         start = section.index(f"\n### Tensors of `{name}`\n")
         table = section[start:section.find("\n### ", start + 1)]
@@ -223,7 +223,7 @@ def test_the_context_tensors_section_lists_every_method_and_loss(real_plugins, r
     assert _cells(section, "`f_a`")[2] == "`triplet_divs`"  # mdi's halfway feature, read by Eq. 5's loss
 
 
-def test_the_checked_in_reference_is_current(real_plugins, rendered):
+def test_the_checked_in_catalog_is_current(real_plugins, rendered):
     missing = []
     for name in DISTRIBUTIONS:
         try:
@@ -231,27 +231,27 @@ def test_the_checked_in_reference_is_current(real_plugins, rendered):
         except importlib.metadata.PackageNotFoundError:
             missing.append(name)
     if missing:
-        pytest.skip(f"not installed, so the reference cannot be compared: {', '.join(missing)}")
+        pytest.skip(f"not installed, so the catalog cannot be compared: {', '.join(missing)}")
     assert rendered == REFERENCE.read_text(encoding="utf-8"), (
-        f"docs/reference.md is stale; regenerate it with `{COMMAND}` and commit it")
+        f"docs/catalog.md is stale; regenerate it with `{COMMAND}` and commit it")
     assert COMMAND in rendered.splitlines()[0]
 
 
-def test_cli_writes_and_prints_the_reference(real_plugins, rendered, tmp_path):
+def test_cli_writes_and_prints_the_catalog(real_plugins, rendered, tmp_path):
     runner = CliRunner()
-    out = tmp_path / "reference.md"
-    res = runner.invoke(app, ["recipes", "reference", "--out", str(out)])
+    out = tmp_path / "catalog.md"
+    res = runner.invoke(app, ["recipes", "catalog", "--out", str(out)])
     assert res.exit_code == 0, res.stdout + res.stderr
     assert out.read_text(encoding="utf-8") == rendered
-    assert re.search(r"written .*reference\.md", res.stdout)
-    res = runner.invoke(app, ["recipes", "reference"])
+    assert re.search(r"written .*catalog\.md", res.stdout)
+    res = runner.invoke(app, ["recipes", "catalog"])
     assert res.exit_code == 0, res.stdout + res.stderr
     assert res.stdout == rendered
 
 
-def test_the_reference_needs_the_entry_points(monkeypatch):
+def test_the_catalog_needs_the_entry_points(monkeypatch):
     monkeypatch.setenv(registry.AUTOLOAD_ENV, "1")
     with pytest.raises(PluginError, match=registry.AUTOLOAD_ENV):
-        render_reference()
-    res = CliRunner().invoke(app, ["recipes", "reference"])
+        render_catalog()
+    res = CliRunner().invoke(app, ["recipes", "catalog"])
     assert res.exit_code == 1 and registry.AUTOLOAD_ENV in res.stderr and "Traceback" not in res.stderr

@@ -1,4 +1,4 @@
-"""``check_dataset``: the conformance check of a data source (its contracts are listed in
+"""``check_dataset``: the conformance check of a dataset (its contracts are listed in
 :mod:`domadapt.testing.conformance`)."""
 
 from __future__ import annotations
@@ -8,14 +8,14 @@ from typing import Any
 
 import torch
 
-from .check_common import ConformanceReport, _Check, _create, _example, _finite, _refuses_unknown_key, _same, _workdir
+from .check_common import ConformanceResult, _Check, _create, _example, _finite, _refuses_unknown_key, _same, _workdir
 
 _NO_SUCH = "conformance-no-such-split"
 
 
 def check_dataset(name: str, options: dict[str, Any] | None = None, *, workdir: str | Path | None = None,
-                  splits: tuple[str, ...] | None = None, items: int = 3) -> ConformanceReport:
-    """Checks the registered data source ``name`` on ``splits`` (default: all it declares; see
+                  splits: tuple[str, ...] | None = None, items: int = 3) -> ConformanceResult:
+    """Checks the registered dataset ``name`` on ``splits`` (default: all it declares; see
     :mod:`domadapt.testing.conformance`). ``items`` items of each split are looked at: the first, the last and the
     middle one."""
     from .. import registry
@@ -69,4 +69,4 @@ def check_dataset(name: str, options: dict[str, Any] | None = None, *, workdir: 
     else:
         check.fail(f"an unknown split {_NO_SUCH!r} loaded; use domadapt.plugin.check_split")
     check.passed("an unknown split is an error that names it")
-    return check.report
+    return check.result
