@@ -4,13 +4,17 @@ A temperature per material and object: people among the warmest (skin at 30-35 d
 wheels, engine and exhaust, parked cars near the air's temperature, a cold sky, the road hot in the sun by day and
 warmer than the air at night, kerbs, cones, guardrails and bumps close to their surroundings (weak contrast); then
 a microbolometer: blur, automatic gain over the frame's range (half linear, half a coarse histogram equalisation),
-noise, a fixed column pattern and vignetting.
+noise, a fixed column pattern and vignetting. With ``sensor_scale`` below 1 (version v3) the microbolometer has
+fewer pixels than the image, as MFNet's thermal camera (320 x 240) has half its 640 x 480 frames' pixels a side:
+the temperatures are averaged over each sensor pixel, the sensor's image made at its own size and then shown at
+the image's size.
 """
 
 from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from .driving_background import (
@@ -108,8 +112,9 @@ def _temperatures(L: _Layout, rng: np.random.Generator):
     return temp, tex, sky
 
 
-def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
-    """The thermal rendering (H, W) float32 in [0, 1]: temperatures seen by a microbolometer with automatic gain."""
+def render_thermal(L: _Layout, rng: np.random.Generator, sensor_scale: float = 1.0) -> np.ndarray:
+    """The thermal rendering (H, W) float32 in [0, 1]: temperatures seen by a microbolometer with automatic gain,
+    of ``sensor_scale`` times the image's pixels a side (1: as many; versions v1 and v2)."""
     H, W = L.H, L.W
     temp, tex, (t_zenith, t_horizon) = _temperatures(L, rng)
     part = L.part
@@ -130,7 +135,10 @@ def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
     if not L.night:
         cool = cool + (np.float32(1.0) - L.shadow[r0:]) * np.float32(L.env["sun"] * rng.uniform(8.0, 14.0))
     T[r0:] -= ground * cool
-    T = _blur(T, rng.uniform(0.8, 1.1) * L.scale)
+    if sensor_scale != 1.0:  # each sensor pixel sees the mean temperature of its patch of the scene
+        H, W = max(8, round(L.H * sensor_scale)), max(8, round(L.W * sensor_scale))
+        T = cv2.resize(T, (W, H), interpolation=cv2.INTER_AREA)
+    T = _blur(T, rng.uniform(0.8, 1.1) * L.scale * sensor_scale)
     # Automatic gain as a camera's display does it: half a linear map of the frame's range, half a coarse
     # histogram equalisation (through the frame's quartiles), so large areas spread over the grey levels.
     sample = T[::2, ::2].ravel()  # percentiles of every fourth pixel (nearest rank)
@@ -152,4 +160,6 @@ def render_thermal(L: _Layout, rng: np.random.Generator) -> np.ndarray:
     xs = (np.arange(W, dtype=np.float32) + np.float32(0.5)) / np.float32(W) - np.float32(0.5)
     yv = (np.arange(H, dtype=np.float32) + np.float32(0.5)) / np.float32(H) - np.float32(0.5)
     img += np.float32(0.04) * (np.float32(0.25) - (xs[None, :] ** 2 + yv[:, None] ** 2))  # vignetting
+    if (H, W) != (L.H, L.W):  # the sensor's image shown at the image's size
+        img = cv2.resize(img, (L.W, L.H), interpolation=cv2.INTER_LINEAR)
     return _to_8bit(img)

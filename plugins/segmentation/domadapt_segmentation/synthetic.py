@@ -44,10 +44,11 @@ from .driving_thermal import render_thermal
 __all__ = ["SyntheticDrivingDataset", "SyntheticDrivingScenes", "Scene", "render_scene", "render_mask",
            "scene_is_night", "DESCRIPTION", "NIGHT_SHARE"]
 
-Version = Literal["v1", "v2"]
+Version = Literal["v1", "v2", "v3"]
 VERSIONS: tuple[str, ...] = get_args(Version)
 V1_FOV = (64.0, 71.1)  # version v1's horizontal fields of view, degrees: a focal length of 0.8-0.7 image widths
-V2_FOV = (40.0, 46.0)  # version v2's, drawn uniformly
+V2_FOV = (40.0, 46.0)  # version v2's (and v3's), drawn uniformly
+V3_SENSOR_SCALE = 0.5  # version v3's thermal sensor: half the image's pixels a side (MFNet's camera: 320 x 240)
 DESCRIPTION = "synthetic driving scenes (a stand-in for the MFNet dataset, not real sensor data)"
 NIGHT_SHARE = 0.48  # the share of night scenes in train / val (MFNet: 749 of 1,569)
 
@@ -78,19 +79,20 @@ def _rngs(seed: int, split: str, index: int):
 
 
 def render_scene(seed: int, split: str, index: int, size: tuple[int, int] = (96, 128), rgb: bool = True,
-                 thermal: bool = True, fov: tuple[float, float] | None = None) -> Scene:
+                 thermal: bool = True, fov: tuple[float, float] | None = None, sensor_scale: float = 1.0) -> Scene:
     """Scene ``index`` of ``split`` (``train``, ``val`` or ``test``), rendered at ``size`` (height, width).
 
     The layout, the RGB rendering and the thermal rendering each have their own random stream seeded from
     ``(seed, split, index)``, so a scene's RGB image is the same whether its thermal image is rendered or not.
     ``fov``: the lens's range of horizontal fields of view in degrees (``None``: version v1's lens).
+    ``sensor_scale``: the thermal sensor's pixels a side as a share of the image's (1: versions v1 and v2).
     """
     night = scene_is_night(seed, split, index)
     r_layout, r_rgb, r_thermal = _rngs(seed, split, index)
     L = _Layout(r_layout, size, night, fov)
     return Scene(mask=L.mask(), night=night,
                  rgb=render_rgb(L, r_rgb).transpose(2, 0, 1) if rgb else None,
-                 thermal=render_thermal(L, r_thermal)[None] if thermal else None)
+                 thermal=render_thermal(L, r_thermal, sensor_scale)[None] if thermal else None)
 
 
 def render_mask(seed: int, split: str, index: int, size: tuple[int, int] = (96, 128),
@@ -115,11 +117,13 @@ class SyntheticDrivingScenes(Dataset):
     """
 
     def __init__(self, seed: int, split: str, count: int, size: tuple[int, int], modality: str = "rgb",
-                 description: str = "", fov: tuple[float, float] | None = None):
+                 description: str = "", fov: tuple[float, float] | None = None, sensor_scale: float = 1.0):
         """``count`` is the number of scenes of the split the scenes come from (``test`` for ``test_day`` and
-        ``test_night``: its even, respectively odd, indexes). ``fov``: the lens (see :func:`render_scene`)."""
+        ``test_night``: its even, respectively odd, indexes). ``fov``, ``sensor_scale``: the lens and the
+        thermal sensor (see :func:`render_scene`)."""
         self.seed, self.split, self.size, self.modality = int(seed), split, tuple(size), check_modality(modality)
         self.fov = None if fov is None else (float(fov[0]), float(fov[1]))
+        self.sensor_scale = float(sensor_scale)
         if split in ("test_day", "test_night"):
             self.base_split = "test"
             self.indexes = list(range(0 if split == "test_day" else 1, int(count), 2))
@@ -146,7 +150,8 @@ class SyntheticDrivingScenes(Dataset):
 
     def scene(self, i: int) -> Scene:
         """Item ``i`` rendered both ways (RGB and thermal) with its mask."""
-        return render_scene(self.seed, self.base_split, self._index(i), self.size, fov=self.fov)
+        return render_scene(self.seed, self.base_split, self._index(i), self.size, fov=self.fov,
+                            sensor_scale=self.sensor_scale)
 
     def target(self, i: int) -> torch.Tensor:
         """The mask of item ``i`` (int64, (H, W)) from the layout alone, without rendering."""
@@ -156,7 +161,7 @@ class SyntheticDrivingScenes(Dataset):
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         m = self.modality
         sc = render_scene(self.seed, self.base_split, self._index(i), self.size, rgb=m != "thermal",
-                          thermal=m != "rgb", fov=self.fov)
+                          thermal=m != "rgb", fov=self.fov, sensor_scale=self.sensor_scale)
         image = sc.thermal if m == "thermal" else sc.rgb if m == "rgb" else np.concatenate([sc.rgb, sc.thermal])
         return torch.from_numpy(np.ascontiguousarray(image, np.float32)), torch.from_numpy(sc.mask.astype(np.int64))
 
@@ -181,11 +186,14 @@ class SyntheticDrivingDataset(DomainDataset):
             val: scenes in the val split (day and night mixed).
             test: scenes in the test split: even indexes by day, odd by night (``test_day`` / ``test_night``).
             version: ``v1`` (the default: the scenes every table of docs/results.md was measured on, a wide lens
-                of 64-71 degrees) or ``v2``, a candidate in calibration and not yet frozen (the same layouts seen
-                through a thermal camera's usual lens, the field of view drawn from ``fov``; no learner has run on
-                it; docs/segmentation_data.md).
-            fov: ``[low, high]`` horizontal field of view in degrees, drawn uniformly per scene (version ``v2``
-                only; default ``[40, 46]``).
+                of 64-71 degrees); ``v2`` and ``v3``, candidates in calibration, not frozen (no learner has run on
+                them; docs/segmentation_data.md): v2, the same layouts seen through a thermal camera's usual lens,
+                the field of view drawn from ``fov``; v3, v2 with a thermal sensor of fewer pixels than the image
+                (``sensor_scale``).
+            fov: ``[low, high]`` horizontal field of view in degrees, drawn uniformly per scene (versions ``v2``
+                and ``v3``; default ``[40, 46]``).
+            sensor_scale: the thermal sensor's pixels a side as a share of the image's (version ``v3`` only;
+                default 0.5, as MFNet's 320 x 240 thermal camera in its 640 x 480 frames).
         """
 
         modality: Modality = "rgb"
@@ -196,6 +204,7 @@ class SyntheticDrivingDataset(DomainDataset):
         test: int = bounded(120, min=2, max=1_000_000)
         version: Version = "v1"
         fov: list[float] | None = None
+        sensor_scale: float | None = None
 
         def check(self) -> None:
             check_modality(self.modality)
@@ -203,10 +212,16 @@ class SyntheticDrivingDataset(DomainDataset):
                 raise ValueError(f"version {self.version!r} is not one of {', '.join(VERSIONS)}")
             if self.fov is not None:
                 if self.version == "v1":
-                    raise ValueError(f"fov {self.fov!r} applies to version v2 only (v1's lens is fixed: "
+                    raise ValueError(f"fov {self.fov!r} applies to versions v2 and v3 only (v1's lens is fixed: "
                                      f"{V1_FOV[0]:.0f}-{V1_FOV[1]:.0f} degrees); drop fov or set version: v2")
                 if len(self.fov) != 2 or not 5.0 <= self.fov[0] <= self.fov[1] <= 150.0:
                     raise ValueError(f"fov {self.fov!r} must be [low, high] degrees with 5 <= low <= high <= 150")
+            if self.sensor_scale is not None:
+                if self.version != "v3":
+                    raise ValueError(f"sensor_scale {self.sensor_scale!r} applies to version v3 only (the thermal "
+                                     f"sensor of {self.version} has the image's pixels); drop it or set version: v3")
+                if not 0.1 <= self.sensor_scale <= 1.0:
+                    raise ValueError(f"sensor_scale {self.sensor_scale!r} must be between 0.1 and 1")
             if len(self.size) != 2 or min(self.size) < 32 or max(self.size) > 4096:
                 raise ValueError(f"size {self.size!r} must be [height, width], each at least 32 (and at most 4096)")
             if self.seed < 0:
@@ -220,6 +235,12 @@ class SyntheticDrivingDataset(DomainDataset):
             if self.version == "v1":
                 return None
             return tuple(self.fov) if self.fov is not None else V2_FOV
+
+        def sensor(self) -> float:
+            """The thermal sensor's pixels a side as a share of the image's (1 but for version v3)."""
+            if self.version != "v3":
+                return 1.0
+            return float(self.sensor_scale) if self.sensor_scale is not None else V3_SENSOR_SCALE
 
     description = DESCRIPTION
     num_classes = NUM_CLASSES
@@ -243,9 +264,12 @@ class SyntheticDrivingDataset(DomainDataset):
         c.check()
         base = "test" if split.startswith("test") else split
         h, w = c.size
-        ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality, fov=c.lens())
+        ds = SyntheticDrivingScenes(c.seed, split, getattr(c, base), (h, w), c.modality, fov=c.lens(),
+                                    sensor_scale=c.sensor())
         lens = (f"a {V1_FOV[0]:.0f}-{V1_FOV[1]:.0f} degree lens" if ds.fov is None
                 else f"a {ds.fov[0]:g}-{ds.fov[1]:g} degree lens")
+        if ds.sensor_scale != 1.0:
+            lens += f", a thermal sensor of {ds.sensor_scale:g} the image's pixels a side"
         ds.description = (f"{DESCRIPTION}: {split}, {len(ds)} scenes of {h}x{w} px (height x width), {c.modality}, "
                           f"seed {c.seed}, version {c.version} ({lens})")
         return ds

@@ -119,6 +119,24 @@ def test_versions_share_the_layouts_and_differ_in_the_lens():
     assert wide.fov == (64.0, 71.0) and wide[0][0].shape == v2[0][0].shape
 
 
+def test_v3_is_v2_seen_by_a_thermal_sensor_of_fewer_pixels():
+    """v3: v2's layouts, lens and RGB; only the thermal image changes, made at half the pixels a side and shown at
+    the image's size (smoother: less energy in the finest detail)."""
+    v2, v3 = (source(version=v, modality="rgbt", **SMALL).load("train") for v in ("v2", "v3"))
+    assert v3.sensor_scale == 0.5 and v2.sensor_scale == 1.0
+    assert "a thermal sensor of 0.5 the image's pixels a side" in v3.description
+    assert "thermal sensor" not in v2.description
+    fine = []
+    for i in range(4):
+        (x2, m2), (x3, m3) = v2[i], v3[i]
+        assert torch.equal(m2, m3) and torch.equal(x2[:3], x3[:3]) and x3.shape == x2.shape
+        assert not torch.equal(x2[3], x3[3])
+        fine.append([float((x[3, :, 1:] - x[3, :, :-1]).abs().mean()) for x in (x2, x3)])
+    assert all(b < 0.8 * a for a, b in fine), fine
+    quarter = source(version="v3", sensor_scale=0.25, modality="thermal", **SMALL).load("train")
+    assert quarter.sensor_scale == 0.25 and quarter[0][0].shape == (1, 48, 64)
+
+
 def test_night_is_darker_in_rgb():
     s = source(modality="rgb")
     day, night = s.load("test_day"), s.load("test_night")
@@ -154,8 +172,9 @@ def test_the_renderings_differ_in_their_intensities():
 @pytest.mark.parametrize("options, key", [
     ({"size": [16, 128]}, "size"), ({"size": [96]}, "size"), ({"train": 0}, "train"), ({"test": 1}, "test"),
     ({"val": -3}, "val"), ({"seed": -1}, "seed"), ({"modality": "infrared"}, "modality"), ({"count": 3}, "count"),
-    ({"version": "v3"}, "version"), ({"fov": [50, 40]}, "fov"), ({"fov": [40]}, "fov"),
-    ({"version": "v1", "fov": [40, 46]}, "fov"),
+    ({"version": "v4"}, "version"), ({"fov": [50, 40]}, "fov"), ({"fov": [40]}, "fov"),
+    ({"version": "v1", "fov": [40, 46]}, "fov"), ({"version": "v2", "sensor_scale": 0.5}, "sensor_scale"),
+    ({"version": "v3", "sensor_scale": 0.05}, "sensor_scale"), ({"version": "v3", "sensor_scale": 1.5}, "sensor_scale"),
 ])
 def test_bad_options_name_the_option(options, key):
     with pytest.raises(RecipeError, match=key):
