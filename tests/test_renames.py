@@ -32,6 +32,15 @@ def test_an_old_method_name_resolves_to_the_new_one_and_the_recipe_says_the_new_
         assert registry.load("methods", "identity") is registry.load("methods", "passthrough")
 
 
+def test_the_mfnet_dataset_is_found_under_its_old_name_and_the_net_keeps_it():
+    if "mfnet_rgbt" not in registry.list_names("datasets"):
+        pytest.skip("domadapt-segmentation is not installed")
+    with pytest.warns(DomadaptDeprecationWarning, match="dataset 'mfnet' is now called 'mfnet_rgbt'"):
+        assert registry.current_name("datasets", "mfnet") == "mfnet_rgbt"
+    with _no_deprecation():
+        assert registry.current_name("heads", "mfnet") == "mfnet"
+
+
 def test_the_loss_keeps_its_name_and_an_unknown_name_is_still_unknown():
     with _no_deprecation():
         assert registry.current_name("losses", "identity") == "identity"
