@@ -275,7 +275,7 @@ def _conflict_message(group: str, name: str, records: list[PluginRecord]) -> str
     return f"plugin name {name!r} in group {group} is claimed by more than one distribution: {claims}; {hint}"
 
 
-def _former(group: str, name: str, unique: dict[str, _Entry]) -> str | None:
+def _former(name: str, unique: dict[str, _Entry]) -> str | None:
     """The registered name of the plugin that lists ``name`` in its ``former_names`` (a renamed plugin), if one
     does; each plugin of the group is imported to ask it (only when ``name`` is not registered)."""
     renamed = [new for new, e in sorted(unique.items()) if name in getattr(e.outcome[0], "former_names", ())]
@@ -287,7 +287,7 @@ def current_name(kind: str, name: str) -> str:
     renamed plugin's new name, with a one-line deprecation message."""
     group = _group(kind)
     unique, conflicts = _index(group)
-    new = _former(group, name, unique) if name not in unique and name not in conflicts else None
+    new = _former(name, unique) if name not in unique and name not in conflicts else None
     if new is None:
         return name
     deprecated(f"{_noun(group, name)} is now called {new!r}; the old name still works but will be removed")
@@ -298,9 +298,10 @@ def _resolve(group: str, name: str) -> _Entry:
     unique, conflicts = _index(group)
     if name in conflicts:
         raise PluginError(_conflict_message(group, name, conflicts[name]), group=group, name=name)
-    if name not in unique and _former(group, name, unique) is not None:
-        return unique[current_name(_kind(group), name)]
     if name not in unique:
+        new = current_name(_kind(group), name)  # a renamed plugin's old name: its entry, with a message
+        if new != name:
+            return unique[new]
         available = ", ".join(sorted(set(unique) | set(conflicts))) or "(none)"
         hint = "" if autoload_enabled() else (f" (entry points of distributions other than {CORE_DISTRIBUTION} are "
                                               f"skipped because {AUTOLOAD_ENV} is set)")
