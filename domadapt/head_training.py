@@ -48,17 +48,24 @@ class HeadTraining:
         isolate_rng: restore the global random generators on leaving (the caller's state is kept).
         lr_key: the recipe key of the learning rate, named in the error a non-finite loss raises.
         title: the progress bar's description (default: ``name``).
+        channels_last: the memory layout of the head's convolutions: ``True`` channels_last, ``False``
+            contiguous, ``None`` (default) channels_last only under a mixed ``precision``. Which is faster depends
+            on the CPU, the net and the image size (``benchmarks/head_layout.py`` measures it); the two give the
+            same results up to float rounding.
     """
 
     def __init__(self, name: str, steps: int, device: torch.device | str, *, precision: Any = None,
                  progress: Callable[[str, int], Any] | None = None, seed: int | None = None,
-                 isolate_rng: bool = True, lr_key: str = "task.lr", title: str | None = None):
+                 isolate_rng: bool = True, lr_key: str = "task.lr", title: str | None = None,
+                 channels_last: bool | None = None):
         self.name = name
         self.title = title or name
         self.steps = steps
         self.device = torch.device(device)
         self.precision = precision
-        self.layout = torch.channels_last if precision is not None else torch.contiguous_format
+        if channels_last is None:
+            channels_last = precision is not None
+        self.layout = torch.channels_last if channels_last else torch.contiguous_format
         self.scaler = torch.amp.GradScaler(self.device.type,
                                            enabled=precision is not None and bool(precision.uses_scaler))
         self._progress = progress

@@ -8,11 +8,17 @@ noise, a fixed column pattern and vignetting. With ``sensor_scale`` below 1 (ver
 fewer pixels than the image, as MFNet's thermal camera (320 x 240) has half its 640 x 480 frames' pixels a side:
 the temperatures are averaged over each sensor pixel, the sensor's image made at its own size and then shown at
 the image's size.
+
+Version v4 adds what makes real thermal images harder than v3's (:class:`ThermalWorld`, its own random stream,
+so v1-v3 draw what they drew): scenes near thermal crossover, where objects' heat barely stands out from their
+surroundings; warm and cool patches on the ground and the facades that no label marks (where a car stood, drains,
+vents, heated rooms); the air's attenuation over distance; and a noisier sensor.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -112,11 +118,94 @@ def _temperatures(L: _Layout, rng: np.random.Generator):
     return temp, tex, sky
 
 
-def render_thermal(L: _Layout, rng: np.random.Generator, sensor_scale: float = 1.0) -> np.ndarray:
+@dataclass(frozen=True)
+class ThermalWorld:
+    """Version v4's additions to the thermal rendering, each a range a scene draws from uniformly.
+
+    Attributes:
+        contrast: the share of an object's temperature difference from the air that is seen (thermal crossover,
+            wind, damp clothing); each object draws a further factor of 0.75-1.25 around the scene's.
+        clutter: how many unlabeled warm or cool patches a scene has (ground: where a car stood, drains,
+            puddles; facades: vents and heated rooms), 2-10 deg C off their surroundings (facades), 2-6 (ground).
+        haze: the air's attenuation length in metres: a surface ``Z`` metres away is seen
+            ``exp(-Z / haze)`` of the way from the air's temperature to its own.
+        noise: the sensor's temporal noise, standard deviation as a share of the grey range (v1-v3: 0.01-0.02);
+            a second fixed column pattern as strong as v3's comes with it.
+    """
+
+    contrast: tuple[float, float] = (0.35, 1.0)
+    clutter: tuple[int, int] = (4, 12)
+    haze: tuple[float, float] = (40.0, 200.0)
+    noise: tuple[float, float] = (0.02, 0.045)
+
+
+_OBJECT_KINDS_SKIPPED = ("lamp",)  # light sources keep their heat
+
+
+def _crossover(L: _Layout, temp: np.ndarray, world: ThermalWorld, rng: np.random.Generator) -> None:
+    """Objects' temperature differences from the air scaled by the scene's contrast (in place)."""
+    air = np.float32(L.env["air"])
+    c = rng.uniform(*world.contrast)
+    n_obj = len(L.objects)
+    per_obj = (c * rng.uniform(0.75, 1.25, max(n_obj, 1))).astype(np.float32)
+    for pid in range(_FIRST_OBJECT, len(temp)):
+        if L.kinds[pid] in _OBJECT_KINDS_SKIPPED:
+            continue
+        temp[pid] = air + per_obj[L.objs[pid]] * (temp[pid] - air)
+
+
+_CLUTTER_GROUND = (ROAD, SIDEWALK, VERGE)
+_CLUTTER_WALL = (WALL, HEDGE)
+
+
+def _clutter(L: _Layout, T: np.ndarray, world: ThermalWorld, rng: np.random.Generator) -> None:
+    """Unlabeled warm or cool patches on the ground and the facades, drawn into the temperatures ``T`` (in
+    place) where those background parts are visible."""
+    part, H, W = L.part, L.H, L.W
+    count = int(rng.integers(world.clutter[0], world.clutter[1] + 1))
+    patch = np.zeros((H, W), np.float32)
+    for _ in range(count):
+        wall = rng.random() < 0.4
+        kinds = _CLUTTER_WALL if wall else _CLUTTER_GROUND
+        ys, xs = np.nonzero(np.isin(part, kinds))
+        if not ys.size:
+            continue
+        k = int(rng.integers(ys.size))
+        y, x = float(ys[k]), float(xs[k])
+        if wall:
+            Z = max(float(L.depth[ys[k], xs[k]]), 2.0) if np.isfinite(L.depth[ys[k], xs[k]]) else 20.0
+            w, h = rng.uniform(0.4, 1.6) * L.f / Z, rng.uniform(0.5, 2.0) * L.f / Z  # metres to pixels
+            delta = rng.uniform(3.0, 10.0) * (1.0 if rng.random() < 0.8 else -0.5)
+            cv2.rectangle(patch, (round(x - w / 2), round(y - h)), (round(x + w / 2), round(y)), float(delta), -1)
+        else:
+            Z = max(L.f * L.cam_h / max(y - L.yh, 0.5), 4.0)
+            a = rng.uniform(0.3, 1.5) * L.f / Z
+            delta = rng.uniform(2.0, 6.0) * (1.0 if rng.random() < 0.7 else -0.6)
+            cv2.ellipse(patch, (round(x), round(y)), (max(1, round(a)), max(1, round(a * L.cam_h / Z * 1.5))),
+                        0, 0, 360, float(delta), -1)
+    visible = np.isin(part, _CLUTTER_GROUND + _CLUTTER_WALL)
+    T += _blur(patch, 0.7 * L.scale) * visible
+
+
+def _haze(L: _Layout, T: np.ndarray, world: ThermalWorld, rng: np.random.Generator) -> None:
+    """The air between camera and surface: temperatures pulled towards the air's with distance (in place)."""
+    depth = L.depth_map()
+    length = np.float32(rng.uniform(*world.haze))
+    seen = np.isfinite(depth) & (depth > 0)
+    keep = np.exp(-np.where(seen, depth, 0.0) / length).astype(np.float32)
+    air = np.float32(L.env["air"])
+    T[seen] = air + (T[seen] - air) * keep[seen]
+
+
+def render_thermal(L: _Layout, rng: np.random.Generator, sensor_scale: float = 1.0,
+                   world: ThermalWorld | None = None, world_rng: np.random.Generator | None = None) -> np.ndarray:
     """The thermal rendering (H, W) float32 in [0, 1]: temperatures seen by a microbolometer with automatic gain,
-    of ``sensor_scale`` times the image's pixels a side (1: as many; versions v1 and v2)."""
+    of ``sensor_scale`` times the image's pixels a side (1: as many; versions v1 and v2). ``world`` (version
+    v4) adds crossover, clutter, haze and a noisier sensor, drawn from ``world_rng``."""
     H, W = L.H, L.W
     temp, tex, (t_zenith, t_horizon) = _temperatures(L, rng)
+    if world is not None:
+        _crossover(L, temp, world, world_rng)
     part = L.part
     texture = np.float32(0.7) * _smooth_noise(rng, H, W, 7) + np.float32(0.3) * _noise(rng, (H, W))
     T = temp.take(part) + tex.take(part) * texture
@@ -135,6 +224,9 @@ def render_thermal(L: _Layout, rng: np.random.Generator, sensor_scale: float = 1
     if not L.night:
         cool = cool + (np.float32(1.0) - L.shadow[r0:]) * np.float32(L.env["sun"] * rng.uniform(8.0, 14.0))
     T[r0:] -= ground * cool
+    if world is not None:
+        _clutter(L, T, world, world_rng)
+        _haze(L, T, world, world_rng)
     if sensor_scale != 1.0:  # each sensor pixel sees the mean temperature of its patch of the scene
         H, W = max(8, round(L.H * sensor_scale)), max(8, round(L.W * sensor_scale))
         T = cv2.resize(T, (W, H), interpolation=cv2.INTER_AREA)
@@ -157,6 +249,10 @@ def render_thermal(L: _Layout, rng: np.random.Generator, sensor_scale: float = 1
     img = curve.astype(np.float32).take(idx)
     img += _noise(rng, (H, W)) * np.float32(rng.uniform(0.01, 0.02))
     img += _noise(rng, (1, W)) * np.float32(0.008)  # the fixed column pattern
+    if world is not None:  # the noisier sensor: its noise on top of v3's, to the drawn level in all
+        extra = max(float(world_rng.uniform(*world.noise)) ** 2 - 0.015 ** 2, 0.0) ** 0.5
+        img += _noise(world_rng, (H, W)) * np.float32(extra)
+        img += _noise(world_rng, (1, W)) * np.float32(0.008)
     xs = (np.arange(W, dtype=np.float32) + np.float32(0.5)) / np.float32(W) - np.float32(0.5)
     yv = (np.arange(H, dtype=np.float32) + np.float32(0.5)) / np.float32(H) - np.float32(0.5)
     img += np.float32(0.04) * (np.float32(0.25) - (xs[None, :] ** 2 + yv[:, None] ** 2))  # vignetting

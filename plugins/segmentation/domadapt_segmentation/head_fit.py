@@ -28,6 +28,11 @@ def head_precision(cfg: SegmentationTask.Config, env: TaskEnv):
     return None
 
 
+def head_channels_last(cfg: SegmentationTask.Config, precision) -> bool:
+    """Whether the heads run channels_last: ``channels_last`` where set, else under mixed precision only."""
+    return precision is not None if cfg.channels_last is None else bool(cfg.channels_last)
+
+
 def head_seed(env: TaskEnv):
     """A fork of the random state (CPU, and the run's GPU) within which a head is seeded and trained."""
     if torch.device(env.device).type == "cuda":
@@ -53,7 +58,7 @@ def held_out_miou(cfg: SegmentationTask.Config, env: TaskEnv, head: torch.nn.Mod
     """The head's mIoU (percent, the task's convention) on held-out training images ``x`` / ``y``."""
     device = torch.device(env.device)
     precision = head_precision(cfg, env)
-    layout = torch.channels_last if precision is not None else torch.contiguous_format
+    layout = torch.channels_last if head_channels_last(cfg, precision) else torch.contiguous_format
     autocast = precision.autocast if precision is not None else contextlib.nullcontext
     head.eval()
     total = torch.zeros(num_classes, num_classes, dtype=torch.long)
@@ -86,7 +91,8 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
     best, best_epoch, best_state = -math.inf, 0, None
     # Seeded inside the block, the caller's random state restored after it.
     with HeadTraining(f"segmentation head ({protocol})", cfg.epochs * per_epoch, device, precision=precision,
-                      progress=env.progress, seed=seed, title=title) as run:
+                      progress=env.progress, seed=seed, title=title,
+                      channels_last=head_channels_last(cfg, precision)) as run:
         layout = run.layout
         shuffle = torch.Generator().manual_seed(seed)
         head_cls = registry.load("heads", net)

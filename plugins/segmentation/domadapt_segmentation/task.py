@@ -91,6 +91,10 @@ class SegmentationTask(Task):
                 the sample standard deviation of class average and mIoU.
             mixed_precision: train and run the heads under the run's mixed precision (bf16 / fp16 autocast,
                 channels_last); ``false``: fp32.
+            channels_last: the heads' memory layout in training and on held-out images: ``true`` channels_last,
+                ``false`` contiguous, ``null`` (default) channels_last only under mixed precision. The faster one
+                depends on the CPU, the net and the size (``python benchmarks/head_layout.py`` measures it);
+                results agree up to float rounding.
             overlays: test images drawn with every protocol's prediction in ``segmentation/overlays_<split>.png``.
             fast_inference: score this package's heads through :func:`.nets.prepare_for_inference` (batch norm
                 folded, fused convolutions; bf16 weights and channels_last where the run's precision is bf16)
@@ -119,6 +123,7 @@ class SegmentationTask(Task):
         accuracy: Literal["recall", "convention"] = "recall"
         repeats: int = bounded(1, min=1)
         mixed_precision: bool = True
+        channels_last: bool | None = None
         overlays: int = bounded(4, min=0)
         fast_inference: bool = True
 

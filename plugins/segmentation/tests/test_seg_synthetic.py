@@ -137,6 +137,52 @@ def test_v3_is_v2_seen_by_a_thermal_sensor_of_fewer_pixels():
     assert quarter.sensor_scale == 0.25 and quarter[0][0].shape == (1, 48, 64)
 
 
+def _contrast(image: torch.Tensor, mask: torch.Tensor, cls: int) -> float | None:
+    """A class's mean thermal intensity above the unlabeled pixels', in units of the unlabeled pixels' spread."""
+    t = image[-1]
+    if (mask == cls).sum() < 4:
+        return None
+    back = t[mask == 0]
+    return float((t[mask == cls].mean() - back.mean()) / back.std())
+
+
+def test_v4_is_v3_with_a_harder_thermal_world():
+    """v4: v2's layouts and RGB, v3's sensor; its thermal objects stand out less (crossover, haze) among more
+    unlabeled structure (clutter) and more noise; each option narrows or widens what a scene draws."""
+    v3, v4 = (source(version=v, modality="rgbt", **SMALL).load("train") for v in ("v3", "v4"))
+    assert v3.world is None and v4.world == synthetic.V4_WORLD and v4.sensor_scale == 0.5
+    assert "crossover 0.35-1, clutter 4-12, haze 40-200 m, sensor noise 0.02-0.045" in v4.description
+    contrast = {"v3": [], "v4": []}
+    for i in range(12):
+        (x3, m3), (x4, m4) = v3[i], v4[i]
+        assert torch.equal(m3, m4) and torch.equal(x3[:3], x4[:3]) and not torch.equal(x3[3], x4[3])
+        for c in (1, 2):
+            pair = _contrast(x3, m3, c), _contrast(x4, m4, c)
+            if None not in pair:
+                contrast["v3"].append(pair[0])
+                contrast["v4"].append(pair[1])
+    assert len(contrast["v3"]) >= 8 and np.mean(contrast["v4"]) < 0.8 * np.mean(contrast["v3"]), contrast
+    assert torch.equal(v4[3][0], source(version="v4", modality="rgbt", **SMALL).load("train")[3][0])
+    # No crossover, clutter or haze and v3's noise: the objects stand out as much as in v3.
+    plain = source(version="v4", modality="rgbt", crossover=[1, 1], clutter=[0, 0], haze=[1e6, 1e6],
+                   sensor_noise=[0.015, 0.015], **SMALL).load("train")
+    assert plain.world == synthetic.ThermalWorld((1.0, 1.0), (0, 0), (1e6, 1e6), (0.015, 0.015))
+    near = [abs(_contrast(plain[i][0], plain[i][1], 1) - _contrast(v3[i][0], v3[i][1], 1))
+            for i in range(12) if _contrast(v3[i][0], v3[i][1], 1) is not None]
+    assert np.mean(near) < 0.25 * np.mean(contrast["v3"]), near
+    # Clutter: warm and cool patches in the scene's temperatures, on unlabeled pixels only.
+    from domadapt_segmentation.driving_scene import _Layout
+    from domadapt_segmentation.driving_thermal import _clutter
+    touched = 0
+    for i in range(6):
+        L = _Layout(np.random.default_rng([0, 1, i, 0]), (96, 128), False, (40.0, 46.0))
+        T = np.zeros((96, 128), np.float32)
+        _clutter(L, T, synthetic.ThermalWorld(clutter=(8, 8)), np.random.default_rng(i))
+        assert not T[L.mask() != 0].any()
+        touched += int((np.abs(T) > 0.5).sum())
+    assert touched > 6 * 20, touched
+
+
 def test_night_is_darker_in_rgb():
     s = source(modality="rgb")
     day, night = s.load("test_day"), s.load("test_night")
@@ -172,7 +218,10 @@ def test_the_renderings_differ_in_their_intensities():
 @pytest.mark.parametrize("options, key", [
     ({"size": [16, 128]}, "size"), ({"size": [96]}, "size"), ({"train": 0}, "train"), ({"test": 1}, "test"),
     ({"val": -3}, "val"), ({"seed": -1}, "seed"), ({"modality": "infrared"}, "modality"), ({"count": 3}, "count"),
-    ({"version": "v4"}, "version"), ({"fov": [50, 40]}, "fov"), ({"fov": [40]}, "fov"),
+    ({"version": "v5"}, "version"), ({"fov": [50, 40]}, "fov"), ({"fov": [40]}, "fov"),
+    ({"version": "v3", "clutter": [2, 4]}, "clutter"), ({"version": "v4", "clutter": [2.5, 4]}, "clutter"),
+    ({"version": "v4", "crossover": [0.5, 1.5]}, "crossover"), ({"version": "v4", "haze": [50]}, "haze"),
+    ({"version": "v4", "sensor_noise": [0.05, 0.01]}, "sensor_noise"), ({"version": "v4", "haze": 40}, "haze"),
     ({"version": "v1", "fov": [40, 46]}, "fov"), ({"version": "v2", "sensor_scale": 0.5}, "sensor_scale"),
     ({"version": "v3", "sensor_scale": 0.05}, "sensor_scale"), ({"version": "v3", "sensor_scale": 1.5}, "sensor_scale"),
 ])

@@ -227,6 +227,29 @@ def test_a_held_out_share_selects_the_best_epoch_and_records_the_curve(tmp_path)
     assert len(said) == 1 and f"at epoch {head['best_epoch']} of {head['epochs']}" in said[0]
 
 
+def test_the_heads_layout_changes_float_rounding_only(tmp_path, monkeypatch):
+    """task.channels_last trains and scores the heads channels_last (or contiguous); the curves agree up to float
+    rounding, and each run's heads are laid out as asked."""
+    from domadapt import head_training
+    seen: list = []
+    original = head_training.HeadTraining.__init__
+
+    def spy(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        seen.append(self.layout)
+
+    monkeypatch.setattr(head_training.HeadTraining, "__init__", spy)
+    curves = {}
+    for layout in (True, False):
+        result = quiet_fit(recipe({"protocols": ["target_only"], "test_splits": ["test"], "epochs": 2,
+                                   "val_fraction": 0.25, "channels_last": layout, "mixed_precision": False}),
+                           tmp_path / str(layout))
+        curves[layout] = result.task.details["results"]["mfnet"]["target_only"]["heads"][0]["curve"]
+    assert seen == [torch.channels_last, torch.contiguous_format]
+    for a, b in zip(curves[True], curves[False]):
+        assert a[0] == b[0] and a[1] == pytest.approx(b[1], rel=1e-3) and a[2] == pytest.approx(b[2], abs=0.5)
+
+
 def test_a_held_out_share_that_leaves_less_than_a_batch_is_one_line(tmp_path):
     with pytest.raises(DataError, match=r"holding out 2 \(task.val_fraction 0.25\) leaves 6, fewer than "
                                         r"task.batch_size 8"):
