@@ -227,6 +227,8 @@ def study(
     dry_run: Annotated[bool, typer.Option("--dry-run", help="List the runs and their state; run nothing.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace runs that were made from another recipe.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
+    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Runs at a time, each a process with an even "
+                                                                   "share of the cores (no progress bars).")] = 1,
 ):
     """Run every variant x seed of a study that is not done yet, and write its combined table (docs/studies.md)."""
     from rich.markup import escape
@@ -258,13 +260,21 @@ def study(
             how = {"resume": "resuming", "restart": "restarting", "conflict": "replacing"}.get(run.state, "running")
             _log(f"{run.variant} seed {run.seed}: {how} in {run.run_dir}")
         elif run.status == "failed":
+            for line in run.log:
+                _log(f"{run.variant} seed {run.seed}: {line}")
             _log(f"{run.variant} seed {run.seed}: failed")
         else:
             took = f" in {run.wall_seconds:.1f} s" if run.wall_seconds is not None else ""
+            for line in run.log:
+                _log(f"{run.variant} seed {run.seed}: {line}")
             _log(f"{run.variant} seed {run.seed}: {run.status}{took}")
 
+    if jobs > 1:
+        from .study import threads_per_job
+
+        _log(f"{jobs} runs at a time, {threads_per_job(jobs)} thread(s) each")
     result = run_study(s, out, only=selected, force=force, show_progress=not quiet, console=console,
-                       progress_factory=_progress_factory(quiet), on_run=report)
+                       progress_factory=_progress_factory(quiet), on_run=report, jobs=jobs)
     _print_table(result.table())
     finished = [run.run_dir for run in result.runs if run.metrics is not None]
     if finished:  # one HTML report comparing the study's finished runs

@@ -281,3 +281,66 @@ def test_a_variant_marked_not_default_runs_only_when_named(tmp_path):
     assert (out / "gpu" / "seed0" / "metrics.json").is_file()
     table = (out / "study.md").read_text()
     assert "GPU schedule" in table and "not run (default" not in table
+
+
+# ------------------------------------------------------------------------------------------------ --jobs
+
+
+SEG_SCENES = {"name": "synthetic_driving", "size": [32, 48], "train": 8, "val": 2, "test": 4}
+
+
+def _segmentation_base(tmp_path):
+    """A recipe of the installed segmentation plugin (worker processes see installed plugins only)."""
+    data = {"name": "seg", "seed": 0,
+            "data": {"source": {**SEG_SCENES, "modality": "rgb"}, "target": {**SEG_SCENES, "modality": "thermal"},
+                     "image_size": [32, 32], "load_size": [32, 48], "channels": 3},
+            "method": {"name": "passthrough"}, "losses": {}, "train": {"device": "cpu", "epochs": 1,
+                                                                       "decay_epochs": 0},
+            "task": {"name": "segmentation", "epochs": 2, "batch_size": 4, "overlays": 0, "val_fraction": 0.25,
+                     "protocols": ["source_only", "target_only"], "test_splits": ["test"]}}
+    path = tmp_path / "recipes" / "seg.yaml"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_jobs_run_in_worker_processes_with_the_same_table(tmp_path):
+    """--jobs 2: each run in its own process with half the cores; the same rows as one at a time (up to the float
+    rounding of another thread count), each run's log lines reported under its name, and a rerun skips all."""
+    from domadapt.study import threads_per_job
+
+    assert threads_per_job(2, cores=2) == 1 and threads_per_job(3, cores=8) == 2 and threads_per_job(4, cores=2) == 1
+    _segmentation_base(tmp_path)
+    body = {"name": "seg_jobs", "recipe": "../recipes/seg.yaml", "seeds": [0, 1],
+            "variants": {"baselines": {"label": "Baselines"}}}
+    study = _study(tmp_path, body)
+    res = _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "par"), "-q", "--jobs", "2"]))
+    assert "2 runs at a time, " in res.stderr + res.stdout
+    said = res.stderr + res.stdout
+    assert "baselines seed 1: mfnet head (source_only): best held-out" in " ".join(said.split())
+    assert "baselines seed 0: mfnet head (target_only): best held-out" in " ".join(said.split())
+    _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "seq"), "-q"]))
+    par, seq = (json.loads((tmp_path / d / "study.json").read_text()) for d in ("par", "seq"))
+    for a, b in zip(par["variants"][0]["runs"], seq["variants"][0]["runs"]):
+        assert a["status"] == b["status"] == "ran"
+        for protocol, row in b["rows"].items():
+            for key, value in row.items():
+                if isinstance(value, (int, float)):
+                    assert a["rows"][protocol][key] == pytest.approx(value, abs=0.5), (protocol, key)
+    again = _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "par"), "-q", "--jobs", "2"]))
+    assert "done" in again.stderr + again.stdout
+    assert [r["status"] for r in json.loads((tmp_path / "par" / "study.json").read_text())["variants"][0]["runs"]] \
+        == ["done", "done"]
+
+
+def test_a_failing_run_among_jobs_fails_alone(tmp_path):
+    _segmentation_base(tmp_path)
+    body = {"name": "seg_jobs_fail", "recipe": "../recipes/seg.yaml", "seeds": [0],
+            "variants": {"good": {}, "bad": {"set": {"task.val_fraction": 0.5, "task.batch_size": 8}}}}
+    study = _study(tmp_path, body)
+    res = _fails(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "o"), "-q", "--jobs", "2"]),
+                 "bad seed 0")
+    assert "fewer than task.batch_size 8" in res.stderr
+    runs = {v["name"]: v["runs"][0]["status"] for v in json.loads((tmp_path / "o" / "study.json").read_text())
+            ["variants"]}
+    assert runs == {"good": "ran", "bad": "failed"}

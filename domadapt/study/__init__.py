@@ -16,9 +16,9 @@ state), :mod:`~domadapt.study.runner` (running them), :mod:`~domadapt.study.tabl
 from __future__ import annotations
 
 from .plan import StudyRun, default_out, plan_study
-from .runner import run_study
+from .runner import run_study, threads_per_job
 from .spec import Study, Variant, load_study, parse_seeds, select_variants, split_list, variant_overrides
 from .table import StudyResult
 
 __all__ = ["Study", "Variant", "StudyRun", "StudyResult", "load_study", "plan_study", "run_study",
-           "variant_overrides", "select_variants", "default_out", "parse_seeds", "split_list"]
+           "variant_overrides", "select_variants", "default_out", "parse_seeds", "split_list", "threads_per_job"]

@@ -29,6 +29,8 @@ class StudyRun:
         detail: for a conflict, why (the differing keys).
         status: after :func:`run_study`: ``done`` (skipped), ``ran``, ``resumed``, ``failed`` or ``skipped`` (not
             selected, or a conflict left alone).
+        log: the lines the run logged, where it ran in a worker process (``jobs`` above 1); else empty (they went
+            to the console as it ran).
     """
 
     variant: str
@@ -41,6 +43,7 @@ class StudyRun:
     error: str = ""
     metrics: dict[str, Any] | None = field(default=None, repr=False)
     wall_seconds: float | None = None
+    log: list[str] = field(default_factory=list, repr=False)
 
 
 def _state(run_dir: Path, recipe: Recipe) -> tuple[str, str]:

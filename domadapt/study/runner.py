@@ -1,23 +1,57 @@
 """Running a study: every selected variant × seed that is not done, one after another through
-:func:`domadapt.api.fit` (resuming the interrupted ones), each failure recorded and the study going on; then the
-combined table written.
+:func:`domadapt.api.fit` (resuming the interrupted ones), or ``jobs`` at a time in worker processes that share the
+CPU's cores between them; each failure recorded and the study going on; then the combined table written.
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from ..api import fit
 from ..errors import DomadaptError, RunDirError
+from ..recipe import dump_recipe, parse_recipe
 from ..rundir import RunDir
 from .plan import StudyRun, default_out, plan_study
 from .spec import Study, select_variants
 from .table import StudyResult
 
-__all__ = ["run_study"]
+__all__ = ["run_study", "cores_available", "threads_per_job"]
+
+
+def cores_available() -> int:
+    """The cores this process may run on (its CPU affinity where the system says, else the CPU count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def threads_per_job(jobs: int, cores: int | None = None) -> int:
+    """The torch threads each of ``jobs`` concurrent runs gets: the cores shared evenly, at least one."""
+    return max(1, (cores or cores_available()) // max(1, jobs))
+
+
+def _fit_in_worker(recipe_yaml: str, origin: str, run_dir: str, resume: bool, force: bool,
+                   threads: int) -> tuple[str, str, list[str]]:
+    """One run in a worker process with ``threads`` torch threads; returns (status, error, the lines it logged)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    lines: list[str] = []
+    recipe = parse_recipe(yaml.safe_load(recipe_yaml), origin=origin)
+    try:
+        fit(recipe, run_dir, resume=resume, force=force, show_progress=False, log=lambda line: lines.append(str(line)))
+    except DomadaptError as exc:
+        return "failed", str(exc), lines
+    return ("resumed" if resume else "ran"), "", lines
 
 
 def _read_metrics(run: StudyRun) -> None:
@@ -42,7 +76,7 @@ def _check_out(study: Study, out: Path, force: bool) -> None:
 
 def run_study(study: Study, out: str | Path | None = None, only: list[str] | None = None, force: bool = False,
               show_progress: bool = True, console: Any = None, progress_factory: Any = None,
-              on_run: Any = None) -> StudyResult:
+              on_run: Any = None, jobs: int = 1) -> StudyResult:
     """Run every selected variant × seed that is not done, then write the combined table.
 
     Runs in state ``done`` are skipped, ``resume`` ones continue from their checkpoint, ``restart`` ones start
@@ -57,6 +91,10 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
         show_progress, console, progress_factory: passed to :func:`domadapt.api.fit`.
         on_run: called as ``on_run(run, event)`` with event ``"start"`` before a run and ``"end"`` after it (or
             after it is skipped), for progress reports.
+        jobs: how many runs at a time. Above 1 each run is a worker process (spawned, so nothing of this
+            process's state is shared) with the cores shared between them (:func:`threads_per_job`) and no
+            progress bars; the runs' results are the same as one at a time, up to the float rounding that a
+            different thread count can change. Memory adds up: each run's estimate holds for it alone.
 
     Raises:
         RunDirError: before anything runs, when a selected run is in state ``conflict`` and ``force`` is not set,
@@ -71,6 +109,7 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
         more = f" (and {len(conflicts) - 1} more run(s))" if len(conflicts) > 1 else ""
         raise RunDirError(f"{conflicts[0].detail}{more}; pass --force to replace it, or another --out")
     _check_out(study, out, force)
+    todo = []
     for run in runs:
         if run.state == "done":
             run.status = "done"
@@ -78,6 +117,14 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
         elif run.variant not in selected or (run.state == "conflict" and not force):
             run.status = "skipped"
         else:
+            todo.append(run)
+            continue
+        if on_run and run.status != "skipped":
+            on_run(run, "end")
+    if jobs > 1 and len(todo) > 1:
+        _run_concurrently(todo, jobs, on_run)
+    else:
+        for run in todo:
             if on_run:
                 on_run(run, "start")
             t0 = time.perf_counter()
@@ -91,8 +138,42 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
                 run.status = "resumed" if run.state == "resume" else "ran"
                 _read_metrics(run)
             run.wall_seconds = round(time.perf_counter() - t0, 2)
-        if on_run and run.status != "skipped":
-            on_run(run, "end")
+            if on_run:
+                on_run(run, "end")
     result = StudyResult(study, out, runs)
     result.write()
     return result
+
+
+def _run_concurrently(todo: list[StudyRun], jobs: int, on_run: Any) -> None:
+    """Run ``todo`` in ``jobs`` spawned worker processes, in the plan's order, each as :func:`run_study` would."""
+    threads = threads_per_job(jobs)
+    context = multiprocessing.get_context("spawn")
+    pending = list(todo)
+    started: dict[Any, tuple[StudyRun, float]] = {}
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        try:
+            while pending or started:
+                while pending and len(started) < jobs:
+                    run = pending.pop(0)
+                    if on_run:
+                        on_run(run, "start")
+                    future = pool.submit(_fit_in_worker, dump_recipe(run.recipe), str(run.run_dir / "recipe.yaml"),
+                                         str(run.run_dir), run.state == "resume",
+                                         run.state in ("restart", "conflict"), threads)
+                    started[future] = (run, time.perf_counter())
+                done, _ = wait(list(started), return_when=FIRST_COMPLETED)
+                for future in done:
+                    run, t0 = started.pop(future)
+                    try:
+                        run.status, run.error, run.log = future.result()
+                    except Exception as exc:  # a worker that died (killed, out of memory) fails its run only
+                        run.status, run.error = "failed", f"the worker process failed: {type(exc).__name__}: {exc}"
+                    if run.status != "failed":
+                        _read_metrics(run)
+                    run.wall_seconds = round(time.perf_counter() - t0, 2)
+                    if on_run:
+                        on_run(run, "end")
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
