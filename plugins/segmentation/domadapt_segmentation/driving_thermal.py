@@ -164,10 +164,12 @@ def _clutter(L: _Layout, T: np.ndarray, world: ThermalWorld, rng: np.random.Gene
     part, H, W = L.part, L.H, L.W
     count = int(rng.integers(world.clutter[0], world.clutter[1] + 1))
     patch = np.zeros((H, W), np.float32)
+    where = {}  # the pixels of each group of parts, found once
     for _ in range(count):
         wall = rng.random() < 0.4
-        kinds = _CLUTTER_WALL if wall else _CLUTTER_GROUND
-        ys, xs = np.nonzero(np.isin(part, kinds))
+        if wall not in where:
+            where[wall] = np.nonzero(np.isin(part, _CLUTTER_WALL if wall else _CLUTTER_GROUND))
+        ys, xs = where[wall]
         if not ys.size:
             continue
         k = int(rng.integers(ys.size))

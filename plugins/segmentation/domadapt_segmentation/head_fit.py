@@ -85,12 +85,13 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
         raise DataError(f"protocol {protocol!r}: {n} training images, fewer than task.batch_size "
                         f"{cfg.batch_size} (the last partial batch is dropped)")
     per_epoch = n // cfg.batch_size
+    epochs = cfg.epochs_of(net)
     title = f"{net} head ({protocol})" if cfg.repeats == 1 else f"{net} head ({protocol}, seed {seed})"
     info: dict[str, Any] = {"epochs": 0, "train_images": n, "held_out_images": held}
     curve: list[list[float]] = []
     best, best_epoch, best_state = -math.inf, 0, None
     # Seeded inside the block, the caller's random state restored after it.
-    with HeadTraining(f"segmentation head ({protocol})", cfg.epochs * per_epoch, device, precision=precision,
+    with HeadTraining(f"segmentation head ({protocol})", epochs * per_epoch, device, precision=precision,
                       progress=env.progress, seed=seed, title=title,
                       channels_last=head_channels_last(cfg, precision)) as run:
         layout = run.layout
@@ -100,7 +101,7 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
         head = head.to(memory_format=layout)
         run.optimizer(head.parameters(), cfg.optimizer, cfg.lr, momentum=cfg.momentum,
                       weight_decay=cfg.weight_decay)
-        for epoch in range(cfg.epochs):
+        for epoch in range(epochs):
             run.set_lr(cfg.lr * cfg.lr_decay ** epoch)
             head.train()
             order = torch.randperm(n, generator=shuffle)[: per_epoch * cfg.batch_size]
@@ -133,12 +134,12 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
             elif cfg.patience and epoch + 1 - best_epoch >= cfg.patience:
                 break
     if held:
-        stopped = "patience" if info["epochs"] < cfg.epochs else "budget"
+        stopped = "patience" if info["epochs"] < epochs else "budget"
         info.update(curve=curve, best_epoch=best_epoch, best_held_out_miou=best, stopped=stopped)
         head.load_state_dict(best_state)
         why = (f"no gain for {cfg.patience} epochs" if stopped == "patience"
-               else f"the budget of {cfg.epochs} epochs reached"
-               + (", still improving" if cfg.epochs - best_epoch < max(cfg.patience, 1) else ""))
+               else f"the budget of {epochs} epochs reached"
+               + (", still improving" if epochs - best_epoch < max(cfg.patience, 1) else ""))
         env.log(f"{title}: best held-out mIoU {best:.1f} at epoch {best_epoch} of {info['epochs']} "
                 f"({held} held-out images); stopped: {why}")
     head.eval()  # scored as the held-out criterion chose it (or the last epoch): no test split selects

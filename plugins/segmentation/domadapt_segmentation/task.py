@@ -61,6 +61,9 @@ class SegmentationTask(Task):
                 ``net:protocol``, as Table II shows MFNet and SegNet one above the other.
             protocols: which protocols to run, in the table's order.
             epochs: training epochs of each head (the MFNet code: 100); with ``patience`` the most it may run.
+            epochs_by_net: per head name, its own ``epochs`` (e.g. ``{segnet: 150}``: the narrow SegNet needs more
+                steps than MFNet to leave its first plateau); a head not named trains ``epochs``, and a named head
+                that this run does not train is ignored.
             val_fraction: the share of the train split held out as each head's validation set (the last images
                 of the split; 0: none, every image trains the head). Heads then keep the weights of the epoch with
                 the best held-out mIoU, and the run records the curve (``details``: per head ``curve``,
@@ -105,6 +108,7 @@ class SegmentationTask(Task):
         net: str | list[str] = "mfnet"
         protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
         epochs: int = bounded(100, min=1)
+        epochs_by_net: dict[str, int] = field(default_factory=dict)
         val_fraction: float = bounded(0.0, min=0.0, max=0.5)
         patience: int = bounded(0, min=0)
         batch_size: int = bounded(8, min=1)
@@ -160,10 +164,21 @@ class SegmentationTask(Task):
                     registry.load("heads", name)
                 except Exception as exc:  # a PluginError naming the heads available
                     raise ValueError(f"net: {exc}") from None
+            for name, value in self.epochs_by_net.items():  # a head of another run may be named (studies)
+                try:
+                    registry.load("heads", name)
+                except Exception as exc:
+                    raise ValueError(f"epochs_by_net: {exc}") from None
+                if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                    raise ValueError(f"epochs_by_net.{name} {value!r} must be a whole number of at least 1")
 
         @property
         def nets(self) -> list[str]:
             return [self.net] if isinstance(self.net, str) else list(self.net)
+
+        def epochs_of(self, net: str) -> int:
+            """The most epochs head ``net`` trains: its ``epochs_by_net`` entry, else ``epochs``."""
+            return int(self.epochs_by_net.get(net, self.epochs))
 
     # ---- data ---------------------------------------------------------------------------------------------------
 

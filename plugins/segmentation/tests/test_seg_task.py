@@ -250,6 +250,19 @@ def test_the_heads_layout_changes_float_rounding_only(tmp_path, monkeypatch):
         assert a[0] == b[0] and a[1] == pytest.approx(b[1], rel=1e-3) and a[2] == pytest.approx(b[2], abs=0.5)
 
 
+def test_epochs_by_net_gives_a_head_its_own_budget(tmp_path):
+    result = quiet_fit(recipe({"net": ["mfnet", "segnet"], "protocols": ["target_only"], "test_splits": ["test"],
+                               "epochs": 1, "epochs_by_net": {"segnet": 3, "segnet_vgg16": 5}}), tmp_path / "r")
+    heads = result.task.details["results"]
+    assert heads["mfnet"]["target_only"]["heads"][0]["epochs"] == 1
+    assert heads["segnet"]["target_only"]["heads"][0]["epochs"] == 3
+    with pytest.raises(RecipeError, match=r"task.*epochs_by_net.*'segnett'"):
+        quiet_fit(recipe({"epochs_by_net": {"segnett": 3}}), tmp_path / "bad")
+    with pytest.raises(RecipeError, match=r"epochs_by_net.segnet 0 must be a whole number of at least 1"):
+        quiet_fit(recipe({"epochs_by_net": {"segnet": 0}}), tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+
+
 def test_a_held_out_share_that_leaves_less_than_a_batch_is_one_line(tmp_path):
     with pytest.raises(DataError, match=r"holding out 2 \(task.val_fraction 0.25\) leaves 6, fewer than "
                                         r"task.batch_size 8"):
