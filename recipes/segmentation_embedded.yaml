@@ -1,23 +1,28 @@
-# The embedded segmentation default: synthetic driving scenes, offline, sized for a 2-core CPU.
+# The embedded segmentation default: synthetic driving scenes (version v4), offline, sized for a 2-core CPU.
 # This is a stand-in for the MDI paper's MFNet protocol (recipes/mfnet_segmentation.yaml), not that protocol:
 #   source (A): the RGB renderings of the synthetic driving scenes (day and night), with their pixel labels;
-#   target (B): the thermal-like renderings of the same kind of scenes (warm cars and people, cool background).
+#   target (B): the thermal renderings of the same kind of scenes: temperatures per material and object, scenes
+#               near thermal crossover, unlabeled warm and cool patches, the air's attenuation, a microbolometer of
+#               half the image's pixels a side with noise, blur and automatic gain (docs/segmentation_data.md).
+# Version v4 was calibrated on the rows without a learner and then frozen before any learner ran on it; the v1
+# tables were measured with recipes/segmentation_embedded_v1.yaml.
 # The invariance learner trains on random crops of the train scenes (no labels used, domains sampled
 # independently); the segmentation heads train on the source train scenes at their native 96 x 128 and are scored
 # on the target test scenes (all, day, night). The method and losses are the paper's (Eq. 6, lambdas
-# 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets; the heads use the MFNet code's optimiser and decay.
-# The schedule (sized on the 2-core AMD EPYC with AVX2 for Table II's 30 trainings, docs/segmentation_data.md):
-# the learner holds out the last 10 % of each domain's train scenes, validates its weighted cycle, domain and SSIM
-# terms after every epoch and stops once they have not improved for 2 validations, within 6 epochs; each head
-# holds out the last 20 % of its train scenes and keeps the epoch of best held-out mIoU, stopping once that has
-# not improved for 4 epochs, within 12. The README's command runs a reduced schedule (3 learner epochs, 8 head
-# epochs). Tables measured before this schedule (8 learner epochs, 25 head epochs, no held-out part) are in
-# docs/results.md with their commit. Nothing here was chosen by looking at the test scenes' results.
+# 1 / 0.1 / 0.1, cycle 10, LSGAN, pool 50) with reduced nets.
+# The heads use the MFNet code's optimiser (SGD 0.01, momentum 0.9, weight decay 5e-4, batch 8, flips and crops)
+# with its decay per step: the code decays 0.95 an epoch of 98 steps; an epoch here is 24 steps (192 train
+# scenes), so lr_decay is 0.95^(24/98) = 0.987517. Each head holds out the last 20 % of its train scenes, keeps
+# the epoch of best held-out mIoU and stops once that has not improved for 10 epochs, within 40 (MFNet is still
+# improving slowly there: docs/segmentation_data.md has the curves). The learner holds out the last 10 % of each
+# domain's train scenes, validates its weighted cycle, domain and SSIM terms after every epoch and stops once they
+# have not improved for 2 validations, within 6 epochs. The README's command runs a reduced schedule (3 learner
+# epochs, 8 head epochs). Nothing here was chosen by looking at the test scenes' results.
 name: segmentation_embedded
 seed: 0
 data:
-  source: {name: synthetic_driving, modality: rgb}
-  target: {name: synthetic_driving, modality: thermal}
+  source: {name: synthetic_driving, modality: rgb, version: v4}
+  target: {name: synthetic_driving, modality: thermal, version: v4}
   image_size: [64, 96]
   load_size: [96, 128]      # the scenes' native size: crops at the scale the heads see
   flip: true
@@ -55,11 +60,11 @@ task:
   name: segmentation
   net: mfnet
   protocols: [source_only, adapted, target_only]
-  epochs: 12
+  epochs: 40
   val_fraction: 0.2
-  patience: 4
+  patience: 10
   batch_size: 8
   lr: 0.01
-  lr_decay: 0.95
+  lr_decay: 0.987517        # the MFNet code's 0.95 per 98 steps, at 24 steps an epoch
   test_splits: [test, test_day, test_night]
   encode_size: native

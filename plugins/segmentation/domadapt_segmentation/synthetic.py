@@ -198,14 +198,14 @@ class SyntheticDrivingDataset(DomainDataset):
             train: scenes in the train split (day and night mixed).
             val: scenes in the val split (day and night mixed).
             test: scenes in the test split: even indexes by day, odd by night (``test_day`` / ``test_night``).
-            version: ``v1`` (the default: the scenes every table of docs/results.md was measured on, a wide lens
-                of 64-71 degrees); ``v2``, ``v3`` and ``v4``, candidates in calibration, not frozen (no learner
-                has run on them; docs/segmentation_data.md): v2, the same layouts seen through a thermal camera's
-                usual lens, the field of view drawn from ``fov``; v3, v2 with a thermal sensor of fewer pixels
-                than the image (``sensor_scale``); v4, v3 with a thermal world closer to real thermal images:
-                scenes near thermal crossover, unlabeled warm and cool patches, the air's attenuation and a
-                noisier sensor (``crossover``, ``clutter``, ``haze``, ``sensor_noise``), its RGB images and masks
-                v2's.
+            version: ``v1`` (the default here: the scenes docs/results.md's v1 tables were measured on, a wide
+                lens of 64-71 degrees); ``v4``, calibrated on the rows without a learner and frozen (the default
+                of recipes/segmentation_embedded.yaml; docs/segmentation_data.md): v3 with a thermal world closer
+                to real thermal images, scenes near thermal crossover, unlabeled warm and cool patches, the air's
+                attenuation and a noisier sensor (``crossover``, ``clutter``, ``haze``, ``sensor_noise``), its RGB
+                images and masks v2's; ``v2`` and ``v3``, candidates that failed the calibration, used by no
+                recipe: v2, the same layouts seen through a thermal camera's usual lens, the field of view drawn
+                from ``fov``; v3, v2 with a thermal sensor of fewer pixels than the image (``sensor_scale``).
             fov: ``[low, high]`` horizontal field of view in degrees, drawn uniformly per scene (versions ``v2``
                 to ``v4``; default ``[40, 46]``).
             sensor_scale: the thermal sensor's pixels a side as a share of the image's (versions ``v3`` and

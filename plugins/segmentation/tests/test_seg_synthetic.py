@@ -183,6 +183,16 @@ def test_v4_is_v3_with_a_harder_thermal_world():
     assert touched > 6 * 20, touched
 
 
+def test_the_frozen_versions_parameters():
+    """v4 was calibrated and then frozen before a learner ran on it (docs/segmentation_data.md): its defaults, and
+    the v2 lens and v3 sensor it builds on, stay as calibrated. A change belongs in a new version."""
+    assert synthetic.V2_FOV == (40.0, 46.0) and synthetic.V3_SENSOR_SCALE == 0.5
+    assert synthetic.V4_WORLD == synthetic.ThermalWorld(contrast=(0.35, 1.0), clutter=(4, 12), haze=(40.0, 200.0),
+                                                        noise=(0.02, 0.045))
+    config = SyntheticDrivingDataset.Config(version="v4")
+    assert config.lens() == (40.0, 46.0) and config.sensor() == 0.5 and config.world() == synthetic.V4_WORLD
+
+
 def test_night_is_darker_in_rgb():
     s = source(modality="rgb")
     day, night = s.load("test_day"), s.load("test_night")
