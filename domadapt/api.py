@@ -80,8 +80,11 @@ def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | 
 
 def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, overrides: list[str] | None = None,
         resume: bool = False, force: bool = False, show_progress: bool = True, console: Any = None,
-        progress_factory: Any = None, log: Any = None, force_memory: bool = False) -> FitResult:
+        progress_factory: Any = None, log: Any = None, force_memory: bool = False,
+        callbacks: list[Any] | None = None) -> FitResult:
     """Train the recipe's method, then fit and evaluate its task; writes everything under ``run_dir``.
+
+    ``callbacks``: trainer callbacks (:class:`domadapt.train.callbacks.Callback`) to add to the standard ones.
 
     Before the run directory is made, one training step's memory is estimated (:mod:`domadapt.train.memory`) and a
     recipe that clearly cannot fit is refused (``force_memory`` runs it anyway).
@@ -110,7 +113,8 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
     t0 = time.perf_counter()
     try:
         # The engine's own callbacks (stopping on a signal, the recipe's loggers), and the live report.
-        callbacks, live = standard_callbacks(recipe, run_dir), None
+        extra, callbacks, live = list(callbacks or ()), standard_callbacks(recipe, run_dir), None
+        callbacks.extend(extra)
         if recipe.train.report and rank == 0:
             from .report.live import LiveReport
 

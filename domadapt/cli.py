@@ -259,14 +259,12 @@ def study(
         if event == "start":
             how = {"resume": "resuming", "restart": "restarting", "conflict": "replacing"}.get(run.state, "running")
             _log(f"{run.variant} seed {run.seed}: {how} in {run.run_dir}")
+        elif event == "log":
+            _log(f"{run.variant} seed {run.seed}: {run.log[-1]}")
         elif run.status == "failed":
-            for line in run.log:
-                _log(f"{run.variant} seed {run.seed}: {line}")
             _log(f"{run.variant} seed {run.seed}: failed")
         else:
             took = f" in {run.wall_seconds:.1f} s" if run.wall_seconds is not None else ""
-            for line in run.log:
-                _log(f"{run.variant} seed {run.seed}: {line}")
             _log(f"{run.variant} seed {run.seed}: {run.status}{took}")
 
     if jobs > 1:

@@ -333,6 +333,27 @@ def test_jobs_run_in_worker_processes_with_the_same_table(tmp_path):
         == ["done", "done"]
 
 
+def test_jobs_say_what_each_run_is_doing_as_it_goes(tmp_path):
+    """In worker processes there are no bars: each run's training says each tenth of its steps, its task each
+    quarter of a head's steps, as lines under the run's name, before the run's end line."""
+    _segmentation_base(tmp_path)
+    tiny = {"name": "cyclegan", "ngf": 4, "ndf": 4, "n_blocks": 1, "n_layers_d": 1}
+    body = {"name": "seg_jobs_lines", "recipe": "../recipes/seg.yaml", "seeds": [0, 1],
+            "variants": {"cg": {"set": {"method": tiny, "losses": {"adversarial": {}, "cycle": {"weight": 10.0}},
+                                        "train.batch_size": 2, "task.protocols": ["adapted"]}}}}
+    res = _ok(runner.invoke(app, ["study", str(_study(tmp_path, body)), "--out", str(tmp_path / "o"), "-q",
+                                  "--jobs", "2"]))
+    lines = [" ".join(line.split()) for line in (res.stdout + res.stderr).splitlines()]
+    for seed in (0, 1):
+        mine = [line for line in lines if line.startswith(f"cg seed {seed}: ")]
+        steps = [line for line in mine if ": training steps: " in line]
+        assert steps and steps[-1].endswith("4 of 4"), mine          # 8 scenes, batch 2, one epoch
+        head = [line for line in mine if ": mfnet head (adapted): " in line and " of " in line]
+        assert any(line.endswith("2 of 2") for line in head), mine
+        assert mine[-1].startswith(f"cg seed {seed}: ran in ")
+        assert mine.index(steps[-1]) < mine.index(head[0])
+
+
 def test_a_failing_run_among_jobs_fails_alone(tmp_path):
     _segmentation_base(tmp_path)
     body = {"name": "seg_jobs_fail", "recipe": "../recipes/seg.yaml", "seeds": [0],

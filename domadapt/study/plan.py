@@ -29,8 +29,8 @@ class StudyRun:
         detail: for a conflict, why (the differing keys).
         status: after :func:`run_study`: ``done`` (skipped), ``ran``, ``resumed``, ``failed`` or ``skipped`` (not
             selected, or a conflict left alone).
-        log: the lines the run logged, where it ran in a worker process (``jobs`` above 1); else empty (they went
-            to the console as it ran).
+        log: the lines the run logged and its progress lines, where it ran in a worker process (``jobs`` above
+            1); else empty (they went to the console as it ran).
     """
 
     variant: str

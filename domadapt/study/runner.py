@@ -39,19 +39,75 @@ def threads_per_job(jobs: int, cores: int | None = None) -> int:
     return max(1, (cores or cores_available()) // max(1, jobs))
 
 
-def _fit_in_worker(recipe_yaml: str, origin: str, run_dir: str, resume: bool, force: bool,
-                   threads: int) -> tuple[str, str, list[str]]:
-    """One run in a worker process with ``threads`` torch threads; returns (status, error, the lines it logged)."""
+class _Milestones:
+    """Says ``what: k of total`` each time ``k`` passes another ``1 / parts`` of ``total`` (and at the end)."""
+
+    def __init__(self, emit: Any, what: str, total: int, parts: int, done: int = 0):
+        self.emit, self.what, self.total, self.parts = emit, what, max(1, int(total)), parts
+        self.done = done
+        self.said = self.done * parts // self.total
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        part = min(self.done, self.total) * self.parts // self.total
+        if part > self.said:
+            self.said = part
+            self.emit(f"{self.what}: {min(self.done, self.total)} of {self.total}")
+
+
+class _LineProgress:
+    """A task's progress (``progress(description, total)`` with ``advance()``) as a line at each quarter."""
+
+    def __init__(self, emit: Any, description: str, total: int):
+        self.milestones = _Milestones(emit, description, total, 4)
+
+    def __enter__(self) -> _LineProgress:
+        return self
+
+    def advance(self, n: int = 1) -> None:
+        self.milestones.advance(n)
+
+    def __exit__(self, *exc: Any) -> None:
+        return None
+
+
+def _training_lines(emit: Any):
+    """A trainer callback saying the training's progress in lines, at each tenth of its steps."""
+    from ..train.callbacks import Callback
+
+    class TrainingLines(Callback):
+        milestones: _Milestones | None = None
+
+        def on_fit_start(self, trainer: Any, step: int) -> None:
+            total = trainer.recipe.train.epochs * trainer.steps_per_epoch
+            self.milestones = _Milestones(emit, "training steps", total, 10, done=step)
+
+        def on_record(self, trainer: Any, step: int, record: dict[str, Any]) -> None:
+            if self.milestones is not None and step > self.milestones.done:
+                self.milestones.advance(step - self.milestones.done)
+
+    return TrainingLines()
+
+
+def _fit_in_worker(recipe_yaml: str, origin: str, run_dir: str, resume: bool, force: bool, threads: int,
+                   key: int, lines: Any) -> tuple[str, str]:
+    """One run in a worker process with ``threads`` torch threads; its log lines and progress go to the queue
+    ``lines`` as ``(key, line)``. Returns (status, error)."""
     import torch
 
     torch.set_num_threads(threads)
-    lines: list[str] = []
+
+    def emit(line: Any) -> None:
+        lines.put((key, str(line)))
+
     recipe = parse_recipe(yaml.safe_load(recipe_yaml), origin=origin)
     try:
-        fit(recipe, run_dir, resume=resume, force=force, show_progress=False, log=lambda line: lines.append(str(line)))
+        fit(recipe, run_dir, resume=resume, force=force, show_progress=False, log=emit,
+            progress_factory=lambda description, total: _LineProgress(emit, description, total),
+            callbacks=[_training_lines(emit)])
     except DomadaptError as exc:
-        return "failed", str(exc), lines
-    return ("resumed" if resume else "ran"), "", lines
+        return "failed", str(exc)
+    return ("resumed" if resume else "ran"), ""
 
 
 def _read_metrics(run: StudyRun) -> None:
@@ -93,8 +149,10 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
             after it is skipped), for progress reports.
         jobs: how many runs at a time. Above 1 each run is a worker process (spawned, so nothing of this
             process's state is shared) with the cores shared between them (:func:`threads_per_job`) and no
-            progress bars; the runs' results are the same as one at a time, up to the float rounding that a
-            different thread count can change. Memory adds up: each run's estimate holds for it alone.
+            progress bars: each line it logs, and its progress at each tenth of its training steps and each
+            quarter of a task's loops, is reported as ``on_run(run, "log")`` (the line is ``run.log[-1]``). The
+            runs' results are the same as one at a time, up to the float rounding that a different thread count
+            can change. Memory adds up: each run's estimate holds for it alone.
 
     Raises:
         RunDirError: before anything runs, when a selected run is in state ``conflict`` and ``force`` is not set,
@@ -146,29 +204,46 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
 
 
 def _run_concurrently(todo: list[StudyRun], jobs: int, on_run: Any) -> None:
-    """Run ``todo`` in ``jobs`` spawned worker processes, in the plan's order, each as :func:`run_study` would."""
+    """Run ``todo`` in ``jobs`` spawned worker processes, in the plan's order, each as :func:`run_study` would;
+    each line a run logs (and its progress, at each tenth of its training and each quarter of a task's loop) is
+    added to its ``log`` and reported as it comes, as ``on_run(run, "log")``."""
     threads = threads_per_job(jobs)
     context = multiprocessing.get_context("spawn")
-    pending = list(todo)
+    pending = list(enumerate(todo))
     started: dict[Any, tuple[StudyRun, float]] = {}
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+
+    def drain(queue: Any) -> None:
+        while True:
+            try:
+                key, line = queue.get_nowait()
+            except Exception:  # queue.Empty, from the manager's proxy
+                return
+            run = todo[key]
+            run.log.append(line)
+            if on_run:
+                on_run(run, "log")
+
+    with context.Manager() as manager, ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        queue = manager.Queue()
         try:
             while pending or started:
                 while pending and len(started) < jobs:
-                    run = pending.pop(0)
+                    key, run = pending.pop(0)
                     if on_run:
                         on_run(run, "start")
                     future = pool.submit(_fit_in_worker, dump_recipe(run.recipe), str(run.run_dir / "recipe.yaml"),
                                          str(run.run_dir), run.state == "resume",
-                                         run.state in ("restart", "conflict"), threads)
+                                         run.state in ("restart", "conflict"), threads, key, queue)
                     started[future] = (run, time.perf_counter())
-                done, _ = wait(list(started), return_when=FIRST_COMPLETED)
+                done, _ = wait(list(started), timeout=0.5, return_when=FIRST_COMPLETED)
+                drain(queue)
                 for future in done:
                     run, t0 = started.pop(future)
                     try:
-                        run.status, run.error, run.log = future.result()
+                        run.status, run.error = future.result()
                     except Exception as exc:  # a worker that died (killed, out of memory) fails its run only
                         run.status, run.error = "failed", f"the worker process failed: {type(exc).__name__}: {exc}"
+                    drain(queue)
                     if run.status != "failed":
                         _read_metrics(run)
                     run.wall_seconds = round(time.perf_counter() - t0, 2)
