@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+import yaml
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from .errors import DomadaptDeprecationWarning, DomadaptError, Interrupted
+from .errors import DomadaptDeprecationWarning, DomadaptError, Interrupted, RecipeError
 
 app = typer.Typer(no_args_is_help=True, add_completion=False,
                   help="Learn domain-invariant image representations from unpaired data and evaluate task heads "
@@ -214,6 +215,24 @@ def extract(
     console.print(f"wrote {len(written)} image(s) to {out}")
 
 
+def _launcher_parameters(launcher: str, settings: list[str] | None, cluster: str | None) -> dict:
+    """``--launcher-set KEY=VALUE`` as a mapping (values read as YAML); one line for a bad one."""
+    if launcher not in ("local", "submitit"):
+        raise RecipeError(f"--launcher {launcher!r} is not one of local, submitit")
+    if launcher == "local" and (settings or cluster):
+        raise RecipeError("--launcher-set and --cluster apply to --launcher submitit only")
+    parameters = {}
+    for item in settings or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise RecipeError(f"--launcher-set {item!r}: expected KEY=VALUE (e.g. timeout_min=240)")
+        try:
+            parameters[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise RecipeError(f"--launcher-set {item!r}: the value is not YAML") from None
+    return parameters
+
+
 @app.command()
 @_friendly
 def study(
@@ -229,6 +248,13 @@ def study(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
     jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Runs at a time, each a process with an even "
                                                                    "share of the cores (no progress bars).")] = 1,
+    launcher: Annotated[str, typer.Option(help="local (this machine) or submitit (every run a job of a cluster "
+                                               "engine: Slurm, or submitit's local / debug executor).")] = "local",
+    cluster: Annotated[Optional[str], typer.Option(help="With --launcher submitit: slurm, local or debug "
+                                                        "(default: Slurm where sbatch is found, else local).")] = None,
+    launcher_set: Annotated[Optional[list[str]], typer.Option(
+        "--launcher-set", help="With --launcher submitit: an executor parameter KEY=VALUE (timeout_min=240, "
+                               "slurm_partition=gpu, gpus_per_node=1, cpus_per_task=8); repeatable.")] = None,
 ):
     """Run every variant x seed of a study that is not done yet, and write its combined table (docs/studies.md)."""
     from rich.markup import escape
@@ -267,12 +293,14 @@ def study(
             took = f" in {run.wall_seconds:.1f} s" if run.wall_seconds is not None else ""
             _log(f"{run.variant} seed {run.seed}: {run.status}{took}")
 
-    if jobs > 1:
+    parameters = _launcher_parameters(launcher, launcher_set, cluster)
+    if jobs > 1 and launcher == "local":
         from .study import threads_per_job
 
         _log(f"{jobs} runs at a time, {threads_per_job(jobs)} thread(s) each")
     result = run_study(s, out, only=selected, force=force, show_progress=not quiet, console=console,
-                       progress_factory=_progress_factory(quiet), on_run=report, jobs=jobs)
+                       progress_factory=_progress_factory(quiet), on_run=report, jobs=jobs, launcher=launcher,
+                       cluster=cluster, launcher_parameters=parameters)
     _print_table(result.table())
     finished = [run.run_dir for run in result.runs if run.metrics is not None]
     if finished:  # one HTML report comparing the study's finished runs

@@ -365,3 +365,58 @@ def test_a_failing_run_among_jobs_fails_alone(tmp_path):
     runs = {v["name"]: v["runs"][0]["status"] for v in json.loads((tmp_path / "o" / "study.json").read_text())
             ["variants"]}
     assert runs == {"good": "ran", "bad": "failed"}
+
+
+# ------------------------------------------------------------------------------------- the submitit launcher
+
+
+def test_the_submitit_launcher_runs_each_run_as_a_job_and_resumes_a_requeued_one(tmp_path):
+    """--launcher submitit --cluster local: every run a job (submitit's local executor: processes on this machine,
+    as Slurm jobs would be); the table as the local launcher's; a run left interrupted is resumed when it is
+    submitted again (a checkpoint and no result: its job resumes it), and a second submission skips the finished
+    runs."""
+    pytest.importorskip("submitit")
+    _segmentation_base(tmp_path)
+    body = {"name": "seg_submitit", "recipe": "../recipes/seg.yaml", "seeds": [0, 1],
+            "variants": {"baselines": {"label": "Baselines"}}}
+    study = _study(tmp_path, body)
+    res = _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "o"), "-q", "--launcher", "submitit",
+                                  "--cluster", "local", "--launcher-set", "timeout_min=10",
+                                  "--launcher-set", "cpus_per_task=1"]))
+    said = " ".join((res.stdout + res.stderr).split())
+    assert "baselines seed 0: job " in said and "baselines seed 1: ran in" in said
+    assert list((tmp_path / "o" / "jobs").iterdir())                       # the jobs' logs
+    _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "seq"), "-q"]))
+    par, seq = (json.loads((tmp_path / d / "study.json").read_text()) for d in ("o", "seq"))
+    for a, b in zip(par["variants"][0]["runs"], seq["variants"][0]["runs"]):
+        assert a["status"] == "ran" and a["rows"].keys() == b["rows"].keys()
+        for protocol, row in b["rows"].items():
+            assert a["rows"][protocol]["mIoU"] == pytest.approx(row["mIoU"], abs=0.5)
+    # A job the scheduler requeues finds its run interrupted (a checkpoint, no result) and resumes it.
+    from domadapt.recipe import dump_recipe
+    from domadapt.study.launchers import _StudyJob
+
+    run = plan_study(load_study(study), tmp_path / "o")[0]
+    (run.run_dir / "metrics.json").unlink()
+    (run.run_dir / "checkpoints").mkdir(exist_ok=True)
+    torch.save({"step": 0}, run.run_dir / "checkpoints" / "last.pt")
+    assert plan_study(load_study(study), tmp_path / "o")[0].state == "resume"
+    job = _StudyJob(dump_recipe(run.recipe), str(run.run_dir / "recipe.yaml"), str(run.run_dir), False, 1)
+    assert job.checkpoint().function is job                     # requeued as itself
+    again = _ok(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "o"), "-q", "--launcher",
+                                    "submitit", "--cluster", "debug"]))
+    statuses = [r["status"] for r in json.loads((tmp_path / "o" / "study.json").read_text())["variants"][0]["runs"]]
+    assert statuses == ["resumed", "done"], (statuses, again.stdout)
+
+
+def test_launcher_options_are_checked_in_one_line(tmp_path):
+    _segmentation_base(tmp_path)
+    study = _study(tmp_path, {"name": "s", "recipe": "../recipes/seg.yaml", "variants": {"v": {}}})
+    _fails(runner.invoke(app, ["study", str(study), "--launcher", "condor"]), "--launcher 'condor'")
+    _fails(runner.invoke(app, ["study", str(study), "--cluster", "slurm"]), "apply to --launcher submitit only")
+    _fails(runner.invoke(app, ["study", str(study), "--launcher", "submitit", "--launcher-set", "timeout_min"]),
+           "expected KEY=VALUE")
+    pytest.importorskip("submitit")
+    _fails(runner.invoke(app, ["study", str(study), "--out", str(tmp_path / "o"), "--launcher", "submitit",
+                               "--cluster", "pbs"]), "--cluster 'pbs' is not one of slurm, local, debug")
+    assert not (tmp_path / "o").exists()

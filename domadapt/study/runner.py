@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from ..api import fit
-from ..errors import DomadaptError, RunDirError
+from ..errors import DomadaptError, RecipeError, RunDirError
 from ..recipe import dump_recipe, parse_recipe
 from ..rundir import RunDir
 from .plan import StudyRun, default_out, plan_study
@@ -132,7 +132,8 @@ def _check_out(study: Study, out: Path, force: bool) -> None:
 
 def run_study(study: Study, out: str | Path | None = None, only: list[str] | None = None, force: bool = False,
               show_progress: bool = True, console: Any = None, progress_factory: Any = None,
-              on_run: Any = None, jobs: int = 1) -> StudyResult:
+              on_run: Any = None, jobs: int = 1, launcher: str = "local", cluster: str | None = None,
+              launcher_parameters: dict[str, Any] | None = None) -> StudyResult:
     """Run every selected variant × seed that is not done, then write the combined table.
 
     Runs in state ``done`` are skipped, ``resume`` ones continue from their checkpoint, ``restart`` ones start
@@ -153,6 +154,11 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
             quarter of a task's loops, is reported as ``on_run(run, "log")`` (the line is ``run.log[-1]``). The
             runs' results are the same as one at a time, up to the float rounding that a different thread count
             can change. Memory adds up: each run's estimate holds for it alone.
+        launcher: ``local`` (this machine: one at a time, or ``jobs`` at a time) or ``submitit``: every run a job
+            of a cluster engine (:mod:`~domadapt.study.launchers`; ``jobs`` is then the scheduler's business).
+        cluster, launcher_parameters: for ``submitit``: its executor (``slurm``, ``local``, ``debug``; ``None``:
+            Slurm where available, else local) and the executor's parameters (``timeout_min``,
+            ``slurm_partition``, ``gpus_per_node``, ``cpus_per_task``, ...).
 
     Raises:
         RunDirError: before anything runs, when a selected run is in state ``conflict`` and ``force`` is not set,
@@ -179,7 +185,14 @@ def run_study(study: Study, out: str | Path | None = None, only: list[str] | Non
             continue
         if on_run and run.status != "skipped":
             on_run(run, "end")
-    if jobs > 1 and len(todo) > 1:
+    if launcher == "submitit":
+        from .launchers import run_submitit
+
+        if todo:
+            run_submitit(todo, out, cluster, dict(launcher_parameters or {}), on_run, _read_metrics)
+    elif launcher != "local":
+        raise RecipeError(f"--launcher {launcher!r} is not one of local, submitit")
+    elif jobs > 1 and len(todo) > 1:
         _run_concurrently(todo, jobs, on_run)
     else:
         for run in todo:
