@@ -268,6 +268,36 @@ def test_two_process_ddp_on_cpu_matches_one_process_with_the_same_global_batch(t
     assert any(not torch.equal(v, init[k]) for k, v in b["method"].items())
 
 
+def test_two_nodes_on_one_machine_give_the_one_node_result_of_the_same_world_size(tmp_path):
+    """torchrun --nnodes 2 (node ranks 0 and 1 on localhost, one process each) trains as one node of two
+    processes does: the same ranks see the same shards, so the checkpoints are equal."""
+    import os
+    import subprocess
+
+    from domadapt.testing import DDP_ENV, ddp_fit_command, free_port
+
+    data = tiny_recipe_data()
+    data["losses"]["adversarial"] = {"weight": 1.0, "pool_size": 0}
+    data["train"] = {**data["train"], "epochs": 1, "decay_epochs": 0, "checkpoint_every": 100, "batch_size": 1}
+    recipe_file = tmp_path / "ddp.yaml"
+    recipe_file.write_text(yaml.safe_dump(data))
+    ddp_fit(recipe_file, tmp_path / "one_node")
+    port, env = free_port(), {**os.environ, **DDP_ENV}
+    nodes = [subprocess.Popen(ddp_fit_command(recipe_file, tmp_path / "two_nodes", processes=1, nnodes=2,
+                                              node_rank=rank, port=port),
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for rank in (0, 1)]
+    outputs = [node.communicate(timeout=300)[0] for node in nodes]
+    assert [node.returncode for node in nodes] == [0, 0], outputs[0][-2000:] + outputs[1][-2000:]
+    a = load_checkpoint(tmp_path / "one_node" / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "two_nodes" / "checkpoints" / "last.pt")
+    assert a["steps_per_epoch"] == b["steps_per_epoch"] == 6 and a["step"] == b["step"]
+    for k, v in a["method"].items():
+        assert torch.equal(v, b["method"][k]), k
+    assert any(not torch.equal(v, init) for v, init in zip(a["method"].values(),
+                                                           build_method(parse_recipe(data)).state_dict().values()))
+
+
 def _tiny_generator_step(data: dict, seed: int = 0):
     """The generator step of a tiny recipe and a fixed batch of two 16x16 pairs."""
     recipe = parse_recipe(data)

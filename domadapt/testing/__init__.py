@@ -88,18 +88,26 @@ def saved_task_result(run_dir: Any) -> Any:
 DDP_ENV = {"OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
-def ddp_fit_command(recipe_file: Any, out: Any, *extra: str, processes: int = 2) -> list[str]:
-    """The command line of ``domadapt fit RECIPE --out OUT --quiet EXTRA...`` in ``processes`` CPU processes
-    (``torch.distributed.run`` on 127.0.0.1 and a port free when called)."""
+def free_port() -> int:
+    """A TCP port of 127.0.0.1 that is free when called."""
     import socket
-    import sys
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    return [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={processes}",
-            "--master_addr=127.0.0.1", f"--master_port={port}", "-m", "domadapt", "fit", str(recipe_file),
-            "--out", str(out), "--quiet", *extra]
+        return s.getsockname()[1]
+
+
+def ddp_fit_command(recipe_file: Any, out: Any, *extra: str, processes: int = 2, nnodes: int = 1,
+                    node_rank: int = 0, port: int | None = None) -> list[str]:
+    """The command line of ``domadapt fit RECIPE --out OUT --quiet EXTRA...`` in ``processes`` CPU processes
+    (``torch.distributed.run`` on 127.0.0.1 and ``port``, default a port free when called). With ``nnodes`` above
+    1 it is node ``node_rank``'s command of a multi-node run (every node's command needs the same ``port``)."""
+    import sys
+
+    nodes = [f"--nnodes={nnodes}", f"--node_rank={node_rank}"] if nnodes > 1 else []
+    return [sys.executable, "-m", "torch.distributed.run", f"--nproc_per_node={processes}", *nodes,
+            "--master_addr=127.0.0.1", f"--master_port={port or free_port()}", "-m", "domadapt", "fit",
+            str(recipe_file), "--out", str(out), "--quiet", *extra]
 
 
 def ddp_fit(recipe_file: Any, out: Any, *extra: str, processes: int = 2, timeout: float = 300):
