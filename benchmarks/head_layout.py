@@ -13,27 +13,16 @@ with the CPU it ran on.
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 import time
 
 import torch
 import torch.nn.functional as F
 
+from domadapt.hardware import cpu_summary
 from domadapt.plugin import registry
 
 LAYOUTS = {"contiguous": torch.contiguous_format, "channels_last": torch.channels_last}
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def time_steps(net: str, layout: torch.memory_format, size: tuple[int, int], batch: int, steps: int,
@@ -71,7 +60,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6, help="steps per timed repeat")
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
-    print(f"CPU: {cpu_name()}; torch {torch.__version__}; {a.size[0]} x {a.size[1]}, batch {a.batch}, fp32")
+    print(f"CPU: {cpu_summary()}; torch {torch.__version__}; {a.size[0]} x {a.size[1]}, batch {a.batch}, fp32")
     print(f"{'net':<8} {'threads':>7} {'contiguous s/step':>18} {'channels_last s/step':>21} {'ratio':>6}")
     for threads in a.threads:
         torch.set_num_threads(threads)

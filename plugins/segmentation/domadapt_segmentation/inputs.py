@@ -1,14 +1,22 @@
 """What a segmentation head reads: a split loaded and named, its batches as the protocol's head sees them (raw, or
 encoded by the method for ``adapted``), their masks and image names, the protocol's training images held in memory
-(:class:`TrainingSet`), and the official MFNet training crop (:func:`crop_rescale`).
+or, beyond ``task.memory_budget_gb``, in a memory-mapped cache on disk (:class:`TrainingSet`), and the official
+MFNet training crop (:func:`crop_rescale`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import itertools
+import json
 import math
-from dataclasses import dataclass
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch
 
 from domadapt.plugin import DataError, RecipeError, TaskEnv, resize_target
@@ -102,27 +110,120 @@ def crop_rescale(x: torch.Tensor, mask: torch.Tensor, rate: float, generator: to
 
 @dataclass
 class TrainingSet:
-    """A protocol's training inputs held in memory: (N, C, H, W) float16 and (N, H, W) uint8 class ids."""
+    """A protocol's training inputs: (N, C, H, W) float16 and (N, H, W) uint8 class ids, in memory or (``cache``
+    set) memory-mapped from the cache files on disk."""
 
     x: torch.Tensor
     y: torch.Tensor
     names: list[str]
+    cache: Path | None = None
+    reused: bool = False
+    nbytes: int = field(default=0)
+
+
+def training_bytes(n: int, shape: tuple[int, ...]) -> int:
+    """What ``n`` inputs of ``shape`` (C, H, W) take held as a training set: float16 inputs, uint8 masks."""
+    c, h, w = shape
+    return n * (2 * c * h * w + h * w)
+
+
+def _fingerprint(x: torch.Tensor, y: torch.Tensor) -> str:
+    """A digest of a batch's values: a cache holds the inputs of the method that made it and no other."""
+    h = hashlib.sha256()
+    h.update(x.half().numpy().tobytes())
+    h.update(y.to(torch.uint8).numpy().tobytes())
+    return h.hexdigest()[:32]
+
+
+def _cache_dir(env: TaskEnv) -> Path:
+    if env.run_dir is not None:
+        return Path(env.run_dir) / "segmentation" / "cache"
+    return Path(tempfile.mkdtemp(prefix="domadapt_segmentation_cache_"))
 
 
 def training_set(cfg: SegmentationTask.Config, env: TaskEnv, protocol: str) -> TrainingSet:
-    """The protocol's training images (encoded for ``adapted``) and masks, read once and held in memory."""
+    """The protocol's training images (encoded for ``adapted``) and masks, read once: held in memory, or where
+    ``cache`` says ``disk`` (or ``auto`` and they would take more than ``memory_budget_gb``) written once to
+    memory-mapped files under the run directory (an eval's: its output folder) and read from there by every head
+    and seed, and by a later eval into the same folder when the inputs are the same (a digest of the first batch,
+    the method's name and the shapes must match; other inputs replace the files)."""
     domain = "B" if protocol == "target_only" else "A"
     source = env.target if domain == "B" else env.source
     dataset = load_split(source, cfg.train_split, domain)
     where = describe_split(source, cfg.train_split, domain)
-    xs, ys, names = [], [], []
-    for x, t in head_batches(cfg, env, protocol, dataset, domain):
-        masks = target_masks(t, where)
-        xs.append(x.half())
-        ys.append(masks.to(torch.uint8))
-        names += image_names(dataset, len(names), x.shape[0])
-    x, y = torch.cat(xs), torch.cat(ys)
-    if x.ndim != 4:
-        raise RecipeError(f"method {env.method_name!r} encodes to shape {tuple(x.shape[1:])}; segmentation "
+    n = len(dataset)
+    batches = iter(head_batches(cfg, env, protocol, dataset, domain))
+    try:
+        x0, t0 = next(batches)
+    except StopIteration:
+        raise DataError(f"{where} has no images") from None
+    if x0.ndim != 4:
+        raise RecipeError(f"method {env.method_name!r} encodes to shape {tuple(x0.shape[1:])}; segmentation "
                           f"needs (C, H, W) images", "task")
-    return TrainingSet(x, y, names)
+    m0 = target_masks(t0, where)
+    shape = tuple(int(v) for v in x0.shape[1:])
+    nbytes = training_bytes(n, shape)
+    disk = cfg.cache == "disk" or (cfg.cache == "auto" and nbytes > cfg.memory_budget_gb * 2 ** 30)
+    if not disk:  # filled in place, batch by batch: the set's own size at most, not twice it
+        xs = torch.empty((n, *shape), dtype=torch.float16)
+        ys = torch.empty((n, *shape[1:]), dtype=torch.uint8)
+        at = 0
+        for x, t in itertools.chain([(x0, m0)], batches):
+            mask = t if isinstance(t, torch.Tensor) and t.ndim == 3 else target_masks(t, where)
+            if at + x.shape[0] > n:
+                raise DataError(f"{where} gave more images than its length {n}")
+            xs[at:at + x.shape[0]] = x.half()
+            ys[at:at + x.shape[0]] = mask.to(torch.uint8)
+            at += x.shape[0]
+        if at != n:
+            raise DataError(f"{where} gave {at} images, not its length {n}")
+        return TrainingSet(xs, ys, image_names(dataset, 0, n), nbytes=nbytes)
+    return _disk_training_set(env, protocol, cfg.train_split, dataset, where, batches, x0, m0, n, shape, nbytes)
+
+
+def _disk_training_set(env: TaskEnv, protocol: str, split: str, dataset: Any, where: str, batches: Any,
+                       x0: torch.Tensor, m0: torch.Tensor, n: int, shape: tuple[int, ...], nbytes: int
+                       ) -> TrainingSet:
+    folder = _cache_dir(env)
+    stem = f"{protocol}_{split}"
+    key = {"protocol": protocol, "split": split, "method": env.method_name, "n": n, "shape": list(shape),
+           "first_batch": _fingerprint(x0, m0)}
+    paths = {k: folder / f"{stem}_{k}" for k in ("x.npy", "y.npy", "key.json")}
+    names = image_names(dataset, 0, n)
+    try:
+        reusable = json.loads(paths["key.json"].read_text()) == key
+    except (OSError, ValueError):
+        reusable = False
+    if not reusable:
+        folder.mkdir(parents=True, exist_ok=True)
+        for path in paths.values():  # an old or half-written cache goes first: no mix of two runs' inputs
+            path.unlink(missing_ok=True)
+        part = {k: folder / f".{stem}_{k}.part" for k in ("x.npy", "y.npy")}
+        # Streamed to the files through the page cache (no writable mapping: nothing of it counts as the
+        # process's own memory), each an .npy file with its header.
+        files = {k: open(path, "wb") for k, path in part.items()}
+        try:
+            for k, dtype, dims in (("x.npy", np.float16, (n, *shape)), ("y.npy", np.uint8, (n, *shape[1:]))):
+                header = {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)), "fortran_order": False,
+                          "shape": dims}
+                np.lib.format.write_array_header_1_0(files[k], header)
+            at = 0
+            for x, t in itertools.chain([(x0, m0)], batches):  # one batch at a time
+                mask = t if isinstance(t, torch.Tensor) and t.ndim == 3 else target_masks(t, where)
+                if at + x.shape[0] > n:
+                    raise DataError(f"{where} gave more images than its length {n}")
+                files["x.npy"].write(np.ascontiguousarray(x.half().numpy()).tobytes())
+                files["y.npy"].write(np.ascontiguousarray(mask.to(torch.uint8).numpy()).tobytes())
+                at += x.shape[0]
+            if at != n:
+                raise DataError(f"{where} gave {at} images, not its length {n}")
+        finally:
+            for f in files.values():
+                f.close()
+        for k, path in part.items():
+            os.replace(path, paths[k])
+        paths["key.json"].write_text(json.dumps(key))
+    # Copy-on-write maps: the heads read the files through the page cache; nothing is written back.
+    x = torch.from_numpy(np.load(paths["x.npy"], mmap_mode="c"))
+    y = torch.from_numpy(np.load(paths["y.npy"], mmap_mode="c"))
+    return TrainingSet(x, y, names, cache=folder, reused=reusable, nbytes=nbytes)

@@ -99,6 +99,12 @@ class SegmentationTask(Task):
                 depends on the CPU, the net and the size (``python benchmarks/head_layout.py`` measures it);
                 results agree up to float rounding.
             overlays: test images drawn with every protocol's prediction in ``segmentation/overlays_<split>.png``.
+            cache: where a protocol's training inputs (encoded once, read by every head and seed) are held:
+                ``memory``, ``disk`` (memory-mapped files under ``<run>/segmentation/cache``, written once and
+                read again by an eval into the same folder when the inputs are the same) or ``auto`` (default: disk when they would
+                take more than ``memory_budget_gb``). The heads train on the same values either way.
+            memory_budget_gb: with ``cache: auto``, the most the training inputs may take in memory (GiB; MFNet's
+                784 train images as 3-channel invariant images at 480 x 640 take about 1.6).
             fast_inference: score this package's heads through :func:`.nets.prepare_for_inference` (batch norm
                 folded, fused convolutions; bf16 weights and channels_last where the run's precision is bf16)
                 rather than under autocast; predictions agree up to float rounding (``benchmarks/segmentation.py``
@@ -129,6 +135,8 @@ class SegmentationTask(Task):
         mixed_precision: bool = True
         channels_last: bool | None = None
         overlays: int = bounded(4, min=0)
+        cache: Literal["auto", "memory", "disk"] = "auto"
+        memory_budget_gb: float = bounded(4.0, min=0.0)
         fast_inference: bool = True
 
         def check(self) -> None:
@@ -264,6 +272,10 @@ class SegmentationTask(Task):
             t0 = time.perf_counter()
             data = training_set(cfg, env, protocol)
             encode_s = time.perf_counter() - t0
+            if data.cache is not None:
+                env.log(f"segmentation ({protocol}): {data.x.shape[0]} training inputs "
+                        f"({data.nbytes / 2 ** 30:.2f} GiB) {'read from' if data.reused else 'written to'} the "
+                        f"cache {data.cache} (task.cache {cfg.cache}, task.memory_budget_gb {cfg.memory_budget_gb:g})")
             for net in cfg.nets:
                 totals = {s: torch.zeros(k, k, dtype=torch.long) for s in tests}
                 heads = []

@@ -263,6 +263,46 @@ def test_epochs_by_net_gives_a_head_its_own_budget(tmp_path):
     assert not (tmp_path / "bad").exists()
 
 
+def test_the_disk_cache_gives_the_in_memory_results_and_is_reused(tmp_path):
+    """task.cache disk (or auto beyond memory_budget_gb): the training inputs written once to memory-mapped files
+    under the run, the heads' curves and rows equal to in memory, the files reused by an eval into the same folder
+    when the inputs are the same, and other inputs never read from an old cache."""
+    from domadapt_segmentation.inputs import training_bytes
+
+    assert training_bytes(784, (3, 480, 640)) == 784 * (2 * 3 * 480 * 640 + 480 * 640)  # MFNet's: about 1.6 GiB
+    task = {"protocols": ["source_only", "target_only"], "test_splits": ["test"], "epochs": 2, "val_fraction": 0.25}
+    results, lines = {}, {}
+    for cache in ("memory", "disk", "auto"):
+        said: list[str] = []
+        results[cache] = fit(parse_recipe(recipe({**task, "cache": cache, "memory_budget_gb": 0.0})),
+                             tmp_path / cache, show_progress=False, log=said.append)
+        lines[cache] = said
+    mem, disk = (results[c].task for c in ("memory", "disk"))
+    assert disk.rows == mem.rows and results["auto"].task.rows == mem.rows
+    for protocol in task["protocols"]:
+        curves = [r.details["results"]["mfnet"][protocol]["heads"][0]["curve"] for r in (mem, disk)]
+        assert curves[0] == curves[1]
+    folder = tmp_path / "disk" / "segmentation" / "cache"
+    assert sorted(p.name for p in folder.iterdir()) == sorted(
+        f"{p}_train_{k}" for p in task["protocols"] for k in ("x.npy", "y.npy", "key.json"))
+    assert not (tmp_path / "memory" / "segmentation" / "cache").exists()
+    assert sum("written to the cache" in line for line in lines["disk"]) == 2
+    # An eval writes its own files, its cache too; evaluated again into the same folder, it reads that cache.
+    said = []
+    first = evaluate(tmp_path / "disk", out=tmp_path / "again.json", log=said.append)
+    assert first.rows == disk.rows and sum("written to the cache" in line for line in said) == 2
+    folder = tmp_path / "again" / "segmentation" / "cache"
+    stamps = {p: p.stat().st_mtime_ns for p in folder.glob("*.npy")}
+    said = []
+    assert evaluate(tmp_path / "disk", out=tmp_path / "again.json", log=said.append).rows == disk.rows
+    assert sum("read from the cache" in line for line in said) == 2
+    assert {p: p.stat().st_mtime_ns for p in folder.glob("*.npy")} == stamps
+    # Other inputs (here: other source scenes) do not match the cache's key: that protocol's is written anew.
+    said = []
+    evaluate(tmp_path / "disk", out=tmp_path / "again.json", log=said.append, overrides=["data.source.seed=5"])
+    assert sum("written to the cache" in line for line in said) == 1 and sum("read from" in line for line in said) == 1
+
+
 def test_a_held_out_share_that_leaves_less_than_a_batch_is_one_line(tmp_path):
     with pytest.raises(DataError, match=r"holding out 2 \(task.val_fraction 0.25\) leaves 6, fewer than "
                                         r"task.batch_size 8"):
