@@ -67,6 +67,28 @@ def check_task_data(recipe: Recipe) -> None:
                           f"hook's signature (docs/plugins.md)", "domadapt.tasks", recipe.task.name) from None
 
 
+def check_task_memory(recipe: Recipe, log: Any = None) -> None:
+    """Refuse a recipe whose task phase clearly cannot fit in the host's free memory (``Task.memory_estimate``),
+    before anything is trained or written.
+
+    Raises:
+        ResourceError: naming what the task would hold, the free memory and the task's remedy.
+    """
+    from .errors import ResourceError
+    from .train.memory import available_memory, format_bytes
+
+    task = recipe.task.build()
+    estimate = task.memory_estimate(recipe.source.build(), recipe.target.build(), recipe.data.channels,
+                                    recipe.data.image_size)
+    if estimate is None:
+        return
+    free, what = available_memory(torch.device("cpu"))
+    if free is not None and estimate.nbytes > free:
+        raise ResourceError(f"task {recipe.task.name!r} would hold about {format_bytes(estimate.nbytes)} "
+                            f"({estimate.what}), but {format_bytes(free)} is {what}: the run would be killed for "
+                            f"memory after training; {estimate.remedy}, or pass --force-memory to run anyway")
+
+
 def run_task(recipe: Recipe, method: Any, device: torch.device, run_dir: Path | None, precision: Any = None,
              progress: Any = None, log: Any = None) -> TaskResult:
     """Fit and evaluate the recipe's task head."""
@@ -108,6 +130,8 @@ def fit(recipe: Recipe | str | Path, run_dir: str | Path | None = None, override
         from .train.precision import resolve_device
 
         check_memory(recipe, resolve_device(recipe.train.device, int(os.environ.get("LOCAL_RANK", "0"))), log)
+        if recipe.task is not None:
+            check_task_memory(recipe, log)
     if rank == 0:
         prepare_run_dir(run_dir, recipe, resume=resume, force=force)
     t0 = time.perf_counter()

@@ -35,8 +35,8 @@ from .nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_wei
 from .nets.pretrained import find_pretrained_weights
 from .optim import make_adam
 from .registry import PluginGroup, create, temporary
-from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskResult,
-                    dataset_targets)
+from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskMemory,
+                    TaskResult, dataset_targets)
 
 __all__ = [
     # extension points
@@ -50,6 +50,7 @@ __all__ = [
     "MODEL_RANGE", "NONNEGATIVE", "UNBOUNDED", "check_domain",
     # tasks: protocols, batches, report sections, training heads
     "NATIVE", "PROTOCOL_TITLES", "Batches", "dataset_targets", "ReportSection", "ReportFigure", "HeadTraining", "make_adam",
+    "TaskMemory",
     "find_pretrained_weights",
     # what this machine offers the fast paths
     "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op", "skip_unusable_triton",

@@ -99,6 +99,21 @@ class Batches:
     def __len__(self) -> int:
         return self.length
 
+@dataclass
+class TaskMemory:
+    """A task's estimate of its peak host memory (:meth:`Task.memory_estimate`).
+
+    Attributes:
+        nbytes: the bytes it will hold.
+        what: what they are, for the message (``"the target_only training inputs: 784 images of 3x480x640"``).
+        remedy: how a user lowers it (``"set task.cache: disk"``).
+    """
+
+    nbytes: int
+    what: str
+    remedy: str
+
+
 PROTOCOL_TITLES = {
     "source_only": "Source only",
     "adapted": "Adapted",
@@ -388,6 +403,13 @@ class Task:
         anything is trained or written), raising ``DataError`` with one line naming the bad file. ``source`` and
         ``target`` are the task's two datasets; ``domains`` maps every domain name of the recipe to its data
         source (for a task that uses more than two). Default: nothing."""
+
+    def memory_estimate(self, source: Any, target: Any, channels: int, image_size: Any) -> TaskMemory | None:
+        """What the task will hold in host memory at its peak beyond its nets (its heads' training inputs), so that
+        ``fit`` can refuse, before training, a run whose task phase cannot fit (``--force-memory`` runs it
+        anyway). ``channels`` and ``image_size`` are the recipe's image preparation. Default: ``None`` (nothing
+        worth counting)."""
+        return None
 
     def run(self, env: TaskEnv) -> TaskResult:  # pragma: no cover - interface
         """Fit and score the task's heads on the trained method (``env.method``) after training: its protocols'

@@ -32,12 +32,13 @@ from typing import Any, Literal
 
 import torch
 
-from domadapt.plugin import (NATIVE, RecipeError, ReportSection, Task, TaskEnv, TaskResult, bounded, registry)
+from domadapt.plugin import (NATIVE, RecipeError, ReportSection, Task, TaskEnv, TaskMemory, TaskResult, bounded,
+                             registry)
 
 from . import metrics as M
 from .data import CLASS_NAMES
 from .head_fit import fit_head, head_seed
-from .inputs import crop_rescale, describe_split, load_split, short_name, training_set
+from .inputs import crop_rescale, describe_split, load_split, short_name, training_bytes, training_set
 from .report import overlay_indices, report_sections, write_files
 from .scoring import inference_path, score_head
 from .table import NET_TITLES, TABLE_TITLES, class_average, row_key, row_title, table_row
@@ -101,8 +102,9 @@ class SegmentationTask(Task):
             overlays: test images drawn with every protocol's prediction in ``segmentation/overlays_<split>.png``.
             cache: where a protocol's training inputs (encoded once, read by every head and seed) are held:
                 ``memory``, ``disk`` (memory-mapped files under ``<run>/segmentation/cache``, written once and
-                read again by an eval into the same folder when the inputs are the same) or ``auto`` (default: disk when they would
-                take more than ``memory_budget_gb``). The heads train on the same values either way.
+                read again by an eval into the same folder when the inputs are the same) or ``auto`` (default:
+                disk when they would take more than ``memory_budget_gb``). The heads train on the same values
+                either way. Held in memory, they count in the memory check ``fit`` makes before training.
             memory_budget_gb: with ``cache: auto``, the most the training inputs may take in memory (GiB; MFNet's
                 784 train images as 3-channel invariant images at 480 x 640 take about 1.6).
             fast_inference: score this package's heads through :func:`.nets.prepare_for_inference` (batch norm
@@ -212,6 +214,30 @@ class SegmentationTask(Task):
                 "method": {"name": "passthrough"}, "losses": {},
                 "train": {"device": "cpu", "epochs": 1, "decay_epochs": 0},
                 "task": {"epochs": 1, "batch_size": 4, "overlays": 2, "repeats": 1, "test_splits": ["test"]}}
+
+    def memory_estimate(self, source: Any, target: Any, channels: int, image_size: Any) -> TaskMemory | None:
+        """The largest protocol's training inputs where they are held in memory (``task.cache`` ``memory``, or
+        ``auto`` within ``memory_budget_gb``): one protocol's set is held at a time; on disk they cost none."""
+        cfg = self.config
+        size = image_size if cfg.encode_size is None else cfg.encode_size
+        largest: tuple[int, str] | None = None
+        for protocol in cfg.protocols:
+            domain = "B" if protocol == "target_only" else "A"
+            dataset = load_split(target if domain == "B" else source, cfg.train_split, domain)
+            if size == NATIVE:
+                h, w = (int(v) for v in dataset[0][0].shape[-2:])
+            elif isinstance(size, int):
+                h = w = int(size)
+            else:
+                h, w = (int(v) for v in size)
+            nbytes = training_bytes(len(dataset), (int(channels), h, w))
+            on_disk = cfg.cache == "disk" or (cfg.cache == "auto" and nbytes > cfg.memory_budget_gb * 2 ** 30)
+            if not on_disk and (largest is None or nbytes > largest[0]):
+                largest = (nbytes, f"the {protocol} training inputs: {len(dataset)} images of {channels}x{h}x{w} "
+                                   f"held in memory")
+        if largest is None:
+            return None
+        return TaskMemory(largest[0], largest[1], "set task.cache: disk (or a task.memory_budget_gb below it)")
 
     def check_data(self, source: Any, target: Any, domains: dict[str, Any] | None = None) -> None:
         """Every split the protocols read exists, has images with masks of the images' size and class ids in the

@@ -399,3 +399,34 @@ def test_a_bf16_run_scores_on_every_cpu_and_says_how(tmp_path):
     if not fused.available:
         assert f"with plain convolutions: {fused.reason}" in said[0]
     assert sum("precision bf16" in line for line in lines) == 1  # the trainer's line, once
+
+
+def test_the_memory_check_counts_the_heads_inputs_and_names_the_cache(tmp_path, monkeypatch):
+    """fit refuses, before training, a run whose training inputs held in memory exceed the free memory, naming
+    task.cache; on disk they do not count; --force-memory runs it anyway."""
+    from domadapt.errors import ResourceError
+    from domadapt.train import memory
+    from domadapt_segmentation.task import SegmentationTask
+
+    task = SegmentationTask(SegmentationTask.Config(protocols=["source_only", "target_only"], cache="memory"))
+    source = recipe()["data"]["source"]
+    from domadapt.config import build
+    from domadapt_segmentation.synthetic import SyntheticDrivingDataset
+
+    scenes = SyntheticDrivingDataset(build(SyntheticDrivingDataset.Config, {k: v for k, v in source.items()
+                                                                           if k != "name"}))
+    est = task.memory_estimate(scenes, scenes, 3, [32, 32])          # encode_size native: the scenes' 32 x 48
+    assert est.nbytes == 8 * (2 * 3 * 32 * 48 + 32 * 48) and "8 images of 3x32x48" in est.what
+    recipe_size = SegmentationTask(SegmentationTask.Config(cache="memory", encode_size=None))
+    assert recipe_size.memory_estimate(scenes, scenes, 1, [32, 32]).nbytes == 8 * (2 * 1 * 32 * 32 + 32 * 32)
+    disk = SegmentationTask(SegmentationTask.Config(cache="disk"))
+    assert disk.memory_estimate(scenes, scenes, 3, [32, 32]) is None
+    # Free memory between one training step (about 60 KiB here) and the inputs (84 KiB): only the task is refused.
+    monkeypatch.setattr(memory, "available_memory", lambda device: (72_000, "free (test)"))
+    with pytest.raises(ResourceError, match=r"task 'segmentation' would hold about .*the source_only training "
+                                            r"inputs: 8 images of 3x32x48 held in memory.*set task.cache: disk"):
+        quiet_fit(recipe({"cache": "memory", "encode_size": "native"}), tmp_path / "r")
+    assert not (tmp_path / "r").exists()
+    quiet_fit(recipe({"cache": "disk"}), tmp_path / "disk")          # nothing held in memory: runs
+    fit(parse_recipe(recipe({"cache": "memory"})), tmp_path / "forced", show_progress=False, log=lambda _: None,
+        force_memory=True)
