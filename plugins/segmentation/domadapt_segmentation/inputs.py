@@ -167,18 +167,24 @@ def training_set(cfg: SegmentationTask.Config, env: TaskEnv, protocol: str) -> T
     if not disk:  # filled in place, batch by batch: the set's own size at most, not twice it
         xs = torch.empty((n, *shape), dtype=torch.float16)
         ys = torch.empty((n, *shape[1:]), dtype=torch.uint8)
-        at = 0
-        for x, t in itertools.chain([(x0, m0)], batches):
-            mask = t if isinstance(t, torch.Tensor) and t.ndim == 3 else target_masks(t, where)
-            if at + x.shape[0] > n:
-                raise DataError(f"{where} gave more images than its length {n}")
-            xs[at:at + x.shape[0]] = x.half()
-            ys[at:at + x.shape[0]] = mask.to(torch.uint8)
-            at += x.shape[0]
-        if at != n:
-            raise DataError(f"{where} gave {at} images, not its length {n}")
+        for at, x, mask in _stored_batches(itertools.chain([(x0, m0)], batches), where, n):
+            xs[at:at + x.shape[0]] = x
+            ys[at:at + x.shape[0]] = mask
         return TrainingSet(xs, ys, image_names(dataset, 0, n), nbytes=nbytes)
     return _disk_training_set(env, protocol, cfg.train_split, dataset, where, batches, x0, m0, n, shape, nbytes)
+
+
+def _stored_batches(batches: Any, where: str, n: int):
+    """``(index of the batch's first image, float16 inputs, uint8 masks)`` of each (inputs, targets) batch, one at a
+    time; a split that gives other than its ``n`` images is a ``DataError`` naming ``where``."""
+    at = 0
+    for x, t in batches:
+        if at + x.shape[0] > n:
+            raise DataError(f"{where} gave more images than its length {n}")
+        yield at, x.half(), target_masks(t, where).to(torch.uint8)
+        at += x.shape[0]
+    if at != n:
+        raise DataError(f"{where} gave {at} images, not its length {n}")
 
 
 def _disk_training_set(env: TaskEnv, protocol: str, split: str, dataset: Any, where: str, batches: Any,
@@ -207,16 +213,9 @@ def _disk_training_set(env: TaskEnv, protocol: str, split: str, dataset: Any, wh
                 header = {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)), "fortran_order": False,
                           "shape": dims}
                 np.lib.format.write_array_header_1_0(files[k], header)
-            at = 0
-            for x, t in itertools.chain([(x0, m0)], batches):  # one batch at a time
-                mask = t if isinstance(t, torch.Tensor) and t.ndim == 3 else target_masks(t, where)
-                if at + x.shape[0] > n:
-                    raise DataError(f"{where} gave more images than its length {n}")
-                files["x.npy"].write(np.ascontiguousarray(x.half().numpy()).tobytes())
-                files["y.npy"].write(np.ascontiguousarray(mask.to(torch.uint8).numpy()).tobytes())
-                at += x.shape[0]
-            if at != n:
-                raise DataError(f"{where} gave {at} images, not its length {n}")
+            for _, x, mask in _stored_batches(itertools.chain([(x0, m0)], batches), where, n):
+                files["x.npy"].write(np.ascontiguousarray(x.numpy()).tobytes())
+                files["y.npy"].write(np.ascontiguousarray(mask.numpy()).tobytes())
         finally:
             for f in files.values():
                 f.close()
