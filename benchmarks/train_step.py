@@ -3,11 +3,13 @@
 
 released: fp32 eager, contiguous, plus the released MDII code's extra forward passes (x_aa, x_bb and M on them,
     in the loss with weight 0 so their backward runs too); M still sees A and B in one batch, unlike that code.
-fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), channels_last, only the passes the losses read.
-fast_ckpt_blocks / fast_ckpt_nets: fast plus activation checkpointing (method.checkpoint: blocks / nets); their
-    FLOP counts include the recomputed forward passes.
+fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), the layout train.channels_last: auto measures
+    (channels_last or contiguous, whichever runs the generator update faster here), only the passes the losses read.
+fast_ckpt_convs / fast_ckpt_blocks / fast_ckpt_nets: fast plus activation checkpointing (method.checkpoint:
+    convs / blocks / nets); their FLOP counts include the recomputed forward passes (convs recomputes none).
 Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
 tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
+--released-code PATH also times the released MDII code itself in the same run (benchmarks/released_mdii.py).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ PAPER_LOSSES = {"adversarial": {"weight": 1.0, "mode": "lsgan"}, "cycle": {"weig
 # Quoted in the issue for the released MDII code at 128x128, batch 1, fp32, on this machine: NOT measured here.
 REFERENCE = {"s_per_step": 7.0, "pairs_per_s": 0.14, "gflop_per_step": 791.0, "peak_gb": 4.7}
 # method.checkpoint of each mode
-CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_blocks": "blocks", "fast_ckpt_nets": "nets"}
+CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_convs": "convs", "fast_ckpt_blocks": "blocks",
+              "fast_ckpt_nets": "nets"}
 TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
 
 
@@ -131,6 +134,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     from domadapt.recipe import parse_recipe
     from domadapt.testing import tiny_recipe_data
     from domadapt.train.precision import resolve_precision
+    from domadapt.train.layout import measure_channels_last
     from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method, make_adam
 
     fast = mode.startswith("fast")
@@ -141,11 +145,10 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         data={"source": {**shapes, "domain": "A"}, "target": {**shapes, "domain": "B"}, "image_size": s,
               "channels": c, "flip": False},
         train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
-               "channels_last": fast})
+               "channels_last": "auto" if fast else False})
     recipe = parse_recipe(data, origin="benchmarks/train_step.py")
     precision = resolve_precision(recipe.train.precision, device)
-    fmt = torch.channels_last if fast else torch.contiguous_format
-    method = build_method(recipe).to(device).to(memory_format=fmt)
+    method = build_method(recipe).to(device)
     losses = [(spec.name, spec.weight, spec.cls(spec.config)) for spec in recipe.losses]
     for i, (_, _, loss) in enumerate(losses):  # seeded as the trainer seeds them
         for j, pool in enumerate(getattr(loss, "pools", {}).values()):
@@ -165,6 +168,13 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats(device)
         base_cuda = torch.cuda.memory_allocated(device)
+    layout = None
+    if fast:  # train.channels_last: auto, as the trainer resolves it before the first step (in the peak memory)
+        t_layout = time.perf_counter()
+        layout = measure_channels_last(method, losses, ((b, c, s, s),) * 2, device, precision)
+        layout_s = time.perf_counter() - t_layout
+    fmt = torch.channels_last if layout and layout.channels_last else torch.contiguous_format
+    method.to(memory_format=fmt)  # in place: the optimisers keep their parameters
     g = torch.Generator().manual_seed(0)
     n_steps = args.steps or (5 if s >= 64 else 10)
     pairs = [tuple((torch.rand(b, c, s, s, generator=g) * 2 - 1).to(device).contiguous(memory_format=fmt)
@@ -212,10 +222,13 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         times.append(time.perf_counter() - t0)
     wall = time.perf_counter() - t_all
     out = {"size": cfg["spec"], "nets": cfg["nets"], "mode": mode, "precision": precision.name,
-           "layout": "channels_last" if fast else "contiguous", "steps": n_steps, "batch": b,
+           "layout": "channels_last" if fmt == torch.channels_last else "contiguous", "steps": n_steps, "batch": b,
            "median_s": statistics.median(times), "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
            "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}  # KiB on Linux
     out["growth_rss_kib"] = out["peak_rss_kib"] - base_rss
+    if layout is not None:
+        out["layout_measured_s"] = layout.seconds  # seconds per generator update of each layout
+        out["layout_measure_wall_s"] = layout_s
     out["pairs_per_s"] = b / out["mean_s"]
     if device.type == "cuda":
         out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
@@ -334,7 +347,8 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         star = "*" if "cuda_peak_bytes" in r else ""
         growth = f"{r.get('cuda_growth_bytes', r['growth_rss_kib'] * 1024) / 1e9:.2f} GB{star}"
         peak = f"{peak_bytes(r) / 1e9:.2f} GB{star}"
-        rows.append([short(r["size"]), r["mode"], f"{r['precision']} / {r['layout']}", f"{r['pairs_per_s']:.3f}",
+        layout = r["layout"] + (" (auto)" if "layout_measured_s" in r else "")
+        rows.append([short(r["size"]), r["mode"], f"{r['precision']} / {layout}", f"{r['pairs_per_s']:.3f}",
                      f"{r['median_s']:.3f}", f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}",
                      f"{r['gflop_per_s']:.1f}", growth, peak])
     rows.append(["128:3:1", "QUOTED ref: released MDII", "fp32 (not measured here)", f"{REFERENCE['pairs_per_s']}",
@@ -396,12 +410,16 @@ def main(argv=None):
                          "section); no options = full-size nets (ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: "
                          f"{' '.join(DEFAULT_SIZES)}")
     ap.add_argument("--modes", nargs="+", default=list(CHECKPOINT), choices=list(CHECKPOINT),
-                    help="fast_ckpt_blocks / fast_ckpt_nets = fast + method.checkpoint: blocks / nets")
+                    help="fast_ckpt_convs / _blocks / _nets = fast + method.checkpoint: convs / blocks / nets")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--device", default="auto", choices=["cpu", "cuda", "auto"])
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the usable cores)")
     ap.add_argument("--profile", action="store_true", help="profile one step per config (top 8 ops by self CPU)")
+    ap.add_argument("--released-code", default=None, metavar="PATH",
+                    help="a checkout of the released MDII code (sejong-rcv/MDII, outside this repository): its "
+                         "training step is timed in the same run (benchmarks/released_mdii.py) at 128x128, batch 1, "
+                         "and each fast mode at 128:3:1 is compared with it")
     ap.add_argument("--json", default=None, help="write every number to this file")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -418,6 +436,15 @@ def main(argv=None):
               "load avg before": round(os.getloadavg()[0], 2)}
     print(" | ".join(f"{k}: {v}" for k, v in header.items()), flush=True)
     conv = spawn(args, {"kind": "conv"})
+    released = None
+    if args.released_code:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from released_mdii import run_released, summary
+        t0 = time.perf_counter()
+        released = run_released(args.released_code, size=128, steps=args.steps or 5, warmup=args.warmup,
+                                threads=args.threads)
+        print(f"  ran the released MDII code in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+        print(summary(released), flush=True)
     results = []
     for cfg in args.sizes:
         for mode in args.modes:
@@ -427,10 +454,18 @@ def main(argv=None):
     header["load avg after"] = round(os.getloadavg()[0], 2)  # timings assume an otherwise idle machine
     print(f"load average (1 min) after the run: {header['load avg after']}")
     report(header, conv if "error" not in conv else {}, results)
+    if released and "error" not in released:
+        for r in results:
+            if "error" not in r and r["size"] == "128:3:1":
+                print(f"[128:3:1] {r['mode']} vs the released MDII code (measured in this run): "
+                      f"{r['pairs_per_s'] / released['pairs_per_s']:.2f}x pairs/s ({r['pairs_per_s']:.3f} against "
+                      f"{released['pairs_per_s']:.3f}), peak RSS {peak_bytes(r) / 1e9:.2f} GB against "
+                      f"{released['peak_rss_kib'] * 1024 / 1e9:.2f} GB, "
+                      f"{r['gflop_per_step'] / released['gflop_per_step']:.2f}x its FLOPs")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"header": header, "conv": conv, "results": results, "quoted_reference": REFERENCE,
-                       "quoted_target": TARGET}, fh, indent=2)
+            json.dump({"header": header, "conv": conv, "results": results, "released_code": released,
+                       "quoted_reference": REFERENCE, "quoted_target": TARGET}, fh, indent=2)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ train:
   batch_size: 1
   device: auto
   precision: auto
-  channels_last: true
+  channels_last: auto  # the faster layout here, measured before the first step
   checkpoint_every: 2000
   sample_every: 2000
   log_every: 100

@@ -37,7 +37,7 @@ train:
   beta1: 0.5
   device: auto
   precision: auto
-  channels_last: true
+  channels_last: auto  # the faster layout here, measured before the first step
   checkpoint_every: 2000
   sample_every: 2000
   log_every: 100

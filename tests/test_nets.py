@@ -339,7 +339,9 @@ def test_set_checkpointing_levels_and_bad_level():
     assert all(b.checkpoint for b in m.modules() if isinstance(b, ResnetBlock))
     assert set_checkpointing(m, "none") == 0
     assert not any(b.checkpoint for b in m.modules() if isinstance(b, ResnetBlock))
-    with pytest.raises(ValueError, match="'layers'.*none, blocks, nets"):
+    assert set_checkpointing(m, "convs") == 3
+    assert all(b.checkpoint == "convs" for b in m.modules() if isinstance(b, ResnetBlock))
+    with pytest.raises(ValueError, match="'layers'.*none, convs, blocks, nets"):
         set_checkpointing(m, "layers")
 
 

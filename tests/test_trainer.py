@@ -342,7 +342,7 @@ def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
             assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
 
 
-@pytest.mark.parametrize("level", ["blocks", "nets"])
+@pytest.mark.parametrize("level", ["convs", "blocks", "nets"])
 def test_activation_checkpointing_computes_the_same_step(level):
     def grads(checkpoint: str):
         data = tiny_recipe_data()
@@ -375,8 +375,25 @@ def test_checkpointing_nets_keeps_fewer_tensors_for_backward():
             gen(x_a, x_b)
         return sum(storages.values())
 
-    none, blocks, nets = (saved_bytes(level) for level in ("none", "blocks", "nets"))
-    assert nets < blocks < none
+    none, convs, blocks, nets = (saved_bytes(level) for level in ("none", "convs", "blocks", "nets"))
+    assert nets < blocks < convs < none
+
+
+def test_checkpointing_convs_recomputes_no_convolution():
+    """``convs`` keeps the convolutions' outputs: its forward and backward do the FLOPs of no checkpointing, while
+    ``blocks`` recomputes each block's convolutions."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    def flops(checkpoint: str) -> int:
+        data = tiny_recipe_data()
+        data["method"] = {**data["method"], "checkpoint": checkpoint}
+        _, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
+        with FlopCounterMode(display=False) as counter:
+            gen(x_a, x_b)[0].backward()
+        return counter.get_total_flops()
+
+    none, convs, blocks = (flops(level) for level in ("none", "convs", "blocks"))
+    assert convs == none < blocks
 
 
 def test_learning_rate_is_constant_then_decays_linearly_like_cyclegan():

@@ -181,14 +181,31 @@ class ResnetBlock(nn.Module):
 
 
 # The recipe type of a method's ``checkpoint`` option; ``true`` / ``false`` (the older form) mean blocks / none.
-CheckpointLevel = Union[Literal["none", "blocks", "nets"], bool]
+CheckpointLevel = Union[Literal["none", "convs", "blocks", "nets"], bool]
 CHECKPOINT_LEVELS = typing.get_args(typing.get_args(CheckpointLevel)[0])
 
 
-def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool, *args: torch.Tensor):
+_CONVOLUTIONS = {torch.ops.aten.convolution.default}
+
+
+def _keep_convolutions(ctx, op, *args, **kwargs):
+    """The policy of ``"convs"`` checkpointing: keep what convolutions compute, recompute every other op."""
+    policy = torch.utils.checkpoint.CheckpointPolicy
+    return policy.MUST_SAVE if op in _CONVOLUTIONS else policy.PREFER_RECOMPUTE
+
+
+def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: torch.Tensor):
     """Run ``fn(*args)``; when ``enabled`` and autograd is recording, keep only the inputs and recompute the rest
-    in the backward pass (non-reentrant activation checkpointing: nests, and replays autocast and RNG state)."""
+    in the backward pass (non-reentrant activation checkpointing: nests, and replays autocast and RNG state).
+    ``enabled="convs"`` keeps the convolutions' outputs too and recomputes only the other ops (selective
+    checkpointing: pads, norms, ReLUs)."""
     if enabled and torch.is_grad_enabled():
+        if enabled == "convs":
+            context = functools.partial(torch.utils.checkpoint.create_selective_checkpoint_contexts,
+                                        _keep_convolutions)
+            # respect_saved_tensors_hooks: what it keeps goes through saved-tensor hooks like any saved tensor
+            return torch.utils.checkpoint.checkpoint(fn, *args, use_reentrant=False, context_fn=context,
+                                                     respect_saved_tensors_hooks=True)
         return torch.utils.checkpoint.checkpoint(fn, *args, use_reentrant=False)
     return fn(*args)
 
@@ -196,7 +213,9 @@ def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool, *args: torch.Te
 def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
     """Choose what ``net`` recomputes in the backward pass instead of storing (activation checkpointing).
 
-    Levels: ``"none"``; ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more forward pass of
+    Levels: ``"none"``; ``"convs"``, each :class:`ResnetBlock` keeps its input and its two convolutions' outputs
+    and recomputes its pads, norms and ReLUs (no convolution runs twice; about 40 % less of the blocks'
+    activation memory); ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more forward pass of
     the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant model keeps
     only its input, so a net's stems and up-sampling layers are recomputed too and at most one net's block inputs
     are held at a time during the backward pass (a second extra forward pass of the blocks). ``True`` and
@@ -215,7 +234,7 @@ def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
     blocks = 0
     for module in net.modules():
         if isinstance(module, ResnetBlock):
-            module.checkpoint = level != "none"
+            module.checkpoint = "convs" if level == "convs" else level != "none"
             blocks += 1
         elif hasattr(module, "checkpoint_net"):
             module.checkpoint_net = level == "nets"

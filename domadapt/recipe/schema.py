@@ -97,7 +97,11 @@ class TrainConfig:
     critic_steps: int = bounded(1, min=1)
     device: Literal["auto", "cpu", "cuda"] = "auto"
     precision: Literal["fp32", "bf16", "fp16", "auto"] = "fp32"
-    channels_last: bool = False
+    channels_last: bool | Literal["auto"] = field(default=False, metadata={"doc": (
+        "train the nets channels-last (true) or contiguous (false); auto: time the run's generator update in both "
+        "layouts before the first step and train in the faster (which one is faster depends on the processor: "
+        "on a 2-core AVX2-only AMD EPYC the fp32 MDI step at 128 x 128 takes 5.4 s contiguous against 7.1 s "
+        "channels-last; bf16 on AMX is faster channels-last); the choice is kept in the run's checkpoints")})
     checkpoint_every: int = bounded(500, min=1)
     sample_every: int = bounded(500, min=0)
     log_every: int = bounded(25, min=1)

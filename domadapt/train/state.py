@@ -75,6 +75,7 @@ class Checkpoints:
             "rng": own["rng"],
             "schedule": {"epochs": self.recipe.train.epochs, "decay_epochs": self.recipe.train.decay_epochs},
             "validation": self.validation,
+            "channels_last": self.layout.channels_last,  # the layout trained in (train.channels_last: auto)
         }
         if ranks is not None:
             state["ranks"] = ranks

@@ -42,10 +42,14 @@ def trainable_loss_parameters(loss: nn.Module) -> dict[str, nn.Parameter]:
     return {n: p for n, p in loss.named_parameters() if p.requires_grad}
 
 
-def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str) -> nn.Module:
-    """``method`` on ``device``, in the memory format the recipe trains in (``train.channels_last``)."""
+def place_method(method: nn.Module, recipe: Recipe, device: torch.device | str,
+                 channels_last: bool | None = None) -> nn.Module:
+    """``method`` on ``device``, in the memory format it trains in: ``channels_last`` when given (the layout a run
+    chose or kept in its checkpoint), else the recipe's ``train.channels_last`` (``auto`` unresolved: contiguous)."""
     method = method.to(device)
-    if recipe.train.channels_last:
+    if channels_last is None:
+        channels_last = recipe.train.channels_last is True
+    if channels_last:
         method = method.to(memory_format=torch.channels_last)
     return method
 

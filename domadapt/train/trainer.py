@@ -41,7 +41,8 @@ from ..optim import FUSED_ADAM_DEVICES, make_adam
 from ..recipe import Recipe
 from ..rundir import RunDir
 from .callbacks import Callback, standard_callbacks
-from .checkpoint import load_checkpoint
+from .checkpoint import load_checkpoint, previous_path
+from .layout import LayoutChoice, measure_channels_last
 from .precision import Precision, describe_device, resolve_device, resolve_precision, skip_unusable_triton
 from .progress import TrainProgress
 from .state import Checkpoints, TrainState
@@ -96,13 +97,17 @@ class Trainer(Checkpoints, HeldOutValidation):
         self.device = resolve_device(cfg.device, self.local_rank)
         skip_unusable_triton()  # where no GPU is visible; before torch.optim's first step imports torch._dynamo
         self.precision: Precision = resolve_precision(cfg.precision, self.device)
+        # train.channels_last: auto is resolved when fit builds the nets (_choose_layout)
+        self.layout = LayoutChoice(cfg.channels_last is True, "train.channels_last")
         self.checkpoint_path = self.run.last_checkpoint
 
     def fast_paths(self) -> str:
         """One line saying which precision and which fast paths this run takes, and why (``fit`` logs it)."""
         cfg, p = self.recipe.train, self.precision
-        parts = [p.describe(),
-                 f"channels_last {'on' if cfg.channels_last else 'off'} (train.channels_last)",
+        layout = ("channels_last auto (measured, or kept from the checkpoint, before the first step)"
+                  if cfg.channels_last == "auto" else
+                  f"channels_last {'on' if cfg.channels_last else 'off'} (train.channels_last)")
+        parts = [p.describe(), layout,
                  "fused Adam" if self.device.type in FUSED_ADAM_DEVICES else "Adam (no fused kernel on this device)"]
         if cfg.flush_denormal:
             parts.append("subnormals flushed to zero" if self.flushing_denormals else
@@ -179,7 +184,7 @@ class Trainer(Checkpoints, HeldOutValidation):
         r, cfg = self.recipe, self.recipe.train
         if self.rank == 0:
             self.log(self.fast_paths())
-        method = place_method(build_method(r), r, self.device)
+        method = build_method(r).to(self.device)  # in its layout below, once that is chosen
         # Python's and NumPy's global generators too (a plugin's loss or transform may draw from them), per
         # process; they are checkpointed with torch's, so a resumed run continues them.
         random.seed(r.seed * 1000 + self.rank)
@@ -188,6 +193,8 @@ class Trainer(Checkpoints, HeldOutValidation):
         losses = build_losses(r, self.device)
         for i, (_, _, loss) in enumerate(losses):
             loss.seed_state(r.seed * 1000 + i * 10 + self.rank * 100_003)
+        self.layout = self._choose_layout(method, losses)
+        method = place_method(method, r, self.device, channels_last=self.layout.channels_last)
         gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
         self.method = method
         if not method.trainable or cfg.epochs == 0:
@@ -400,9 +407,44 @@ class Trainer(Checkpoints, HeldOutValidation):
 
     def _to_device(self, x: torch.Tensor) -> torch.Tensor:
         x = x.to(self.device, non_blocking=True)
-        if self.recipe.train.channels_last:
+        if self.layout.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         return x
+
+    def _choose_layout(self, method: nn.Module, losses: list) -> LayoutChoice:
+        """The layout this fit trains in: the recipe's, or with ``train.channels_last: auto`` the one kept in the
+        run's checkpoint (a resumed run) or measured now (:func:`~domadapt.train.layout.measure_channels_last`;
+        rank 0 measures and every process takes its choice)."""
+        cfg = self.recipe.train
+        if cfg.channels_last != "auto":
+            return LayoutChoice(bool(cfg.channels_last), "train.channels_last")
+        if self.resume:
+            kept = self._kept_layout()
+            if kept is not None:
+                return LayoutChoice(kept, "kept from the run's checkpoint")
+        if not method.trainable or cfg.epochs == 0:
+            return LayoutChoice(False, "nothing to train")
+        choice = None
+        if self.rank == 0:
+            shape = (cfg.batch_size, self.recipe.data.channels, *self.recipe.data.hw)
+            choice = measure_channels_last(method, losses, (shape, shape), self.device, self.precision,
+                                           domains=self.recipe.domain_names)
+            self.log(f"layout: {choice.describe()} (train.channels_last: auto)")
+        if self.world > 1:
+            box = [choice]
+            dist.broadcast_object_list(box, src=0)
+            choice = box[0]
+        return choice
+
+    def _kept_layout(self) -> bool | None:
+        """The layout written in the run's checkpoint (``last.pt``, else ``previous.pt``), or None."""
+        for path in (self.checkpoint_path, previous_path(self.checkpoint_path)):
+            try:
+                kept = load_checkpoint(path, map_location="cpu").get("channels_last")
+            except CheckpointError:
+                continue
+            return None if kept is None else bool(kept)
+        return None
 
     def _diverged(self, step: int, value: float, terms: dict[str, torch.Tensor]) -> None:
         bad = [k for k, v in terms.items() if not math.isfinite(float(v))]
@@ -448,7 +490,8 @@ class _TermAverages:
 def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str = "cpu") -> nn.Module:
     """The trained method of a run directory, from its last checkpoint, in eval mode.
 
-    The nets take the memory format they trained in (``train.channels_last``), as the method that ``fit`` hands
+    The nets take the memory format they trained in (``train.channels_last``, or the layout the checkpoint says
+    a run with ``auto`` chose), as the method that ``fit`` hands
     its task has: reduced-precision convolutions round differently per layout, so a contiguous copy would encode
     bf16 runs slightly differently and ``domadapt eval`` would not reproduce the fit's table.
 
@@ -464,4 +507,5 @@ def load_method(recipe: Recipe, run_dir: str | Path, device: torch.device | str 
         method.load_state_dict(state["method"])
     except RuntimeError as exc:
         raise CheckpointError(f"{path} does not fit this recipe's nets: {str(exc).splitlines()[0]}") from None
-    return place_method(method, recipe, device).eval()
+    kept = state.get("channels_last")
+    return place_method(method, recipe, device, channels_last=None if kept is None else bool(kept)).eval()
