@@ -342,12 +342,16 @@ def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
             assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
 
 
-@pytest.mark.parametrize("level", ["convs", "blocks", "nets"])
-def test_activation_checkpointing_computes_the_same_step(level):
+@pytest.mark.parametrize("level,channels_last", [("convs", False), ("convs", True), ("blocks", False),
+                                                  ("nets", False)])
+def test_activation_checkpointing_computes_the_same_step(level, channels_last):
     def grads(checkpoint: str):
         data = tiny_recipe_data()
         data["method"] = {**data["method"], "checkpoint": checkpoint}
-        _, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
+        method, _, gen, x_a, x_b = _tiny_generator_step(data, seed=1)
+        if channels_last:
+            method.to(memory_format=torch.channels_last)
+            x_a, x_b = (x.contiguous(memory_format=torch.channels_last) for x in (x_a, x_b))
         total, _, _ = gen(x_a, x_b)
         total.backward()
         return float(total.detach()), {n: p.grad.clone() for n, p in gen.named_parameters()}
