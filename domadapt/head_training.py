@@ -235,6 +235,18 @@ class HeadTraining:
         finally:
             tmp.unlink(missing_ok=True)
 
+    def has_checkpoint(self) -> bool:
+        """Whether :attr:`checkpoint` is a readable checkpoint of this training (its key is
+        :attr:`checkpoint_key`): a caller that must build state before :meth:`load_checkpoint` (an adaptation
+        method's networks) does so only then, and otherwise leaves the training exactly as without checkpoints."""
+        if self.checkpoint is None or not self.checkpoint.is_file():
+            return False
+        try:
+            state = torch.load(self.checkpoint, map_location="cpu", weights_only=True)
+        except Exception:
+            return False
+        return isinstance(state, dict) and state.get("key") == self.checkpoint_key
+
     def load_checkpoint(self, modules: dict[str, torch.nn.Module], generators: dict[str, torch.Generator]
                         ) -> dict[str, Any] | None:
         """Restore what :meth:`save_checkpoint` wrote, into ``modules``, the optimisers already made (the same

@@ -19,7 +19,7 @@ inverted and blurred, a crude stand-in for a second sensing modality. It is not 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import torch
 import torch.nn.functional as F
@@ -33,7 +33,7 @@ from .conformance import (ConformanceError, ConformanceResult, check_adaptation,
 
 __all__ = ["SyntheticShapes", "tiny_recipe_data", "report_figure_size", "saved_task_result", "ddp_fit_command",
            "ddp_fit", "DDP_ENV", "check_method", "check_loss", "check_dataset", "check_task", "check_transform",
-           "check_adaptation", "ConformanceError", "ConformanceResult"]
+           "check_adaptation", "ConformanceError", "ConformanceResult", "stop_after_head_checkpoint"]
 
 
 class SyntheticShapes(DomainDataset):
@@ -120,6 +120,23 @@ def ddp_fit(recipe_file: Any, out: Any, *extra: str, processes: int = 2, timeout
                           text=True, env={**os.environ, **DDP_ENV}, timeout=timeout)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     return proc
+
+
+def stop_after_head_checkpoint(monkeypatch: Any, when: Callable[[Any], bool] = lambda training: True) -> None:
+    """Make the next :meth:`HeadTraining.save_checkpoint <domadapt.head_training.HeadTraining.save_checkpoint>`
+    for which ``when(training)`` holds write its checkpoint and then raise ``KeyboardInterrupt``, as a process
+    killed right after a head's epoch; for tests of a task's head checkpoints (``monkeypatch``: pytest's)."""
+    from domadapt.head_training import HeadTraining
+
+    saved = HeadTraining.save_checkpoint
+
+    def save_then_stop(self, *args, **kw):
+        saved(self, *args, **kw)
+        if when(self):
+            monkeypatch.setattr(HeadTraining, "save_checkpoint", saved)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(HeadTraining, "save_checkpoint", save_then_stop)
 
 
 def report_figure_size(figure: Any) -> tuple[int, int]:

@@ -25,6 +25,9 @@ nondeterministic GPU kernels). Heads train under the run's mixed precision unles
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Literal
@@ -32,10 +35,9 @@ from typing import Any, Iterator, Literal
 import torch
 import torch.nn.functional as F
 
-from domadapt.plugin import (HEAD_ADAPTATION_PROTOCOLS, MODEL_RANGE, PROTOCOL_TITLES, DataError, HeadBatch, HeadSpec,
-                             HeadTraining, RecipeError, ReportFigure, ReportSection, Task, TaskEnv, TaskResult, bounded,
-                             adaptation_row, check_adaptation_protocols, resolve_adaptations,
-                             train_adapted_head)
+from domadapt.plugin import (HEAD_ADAPTATION_PROTOCOLS, MODEL_RANGE, PROTOCOL_TITLES, AdaptationLoop, DataError,
+                             HeadBatch, HeadSpec, HeadTraining, RecipeError, ReportFigure, ReportSection, Task, TaskEnv,
+                             TaskResult, bounded, adaptation_row, check_adaptation_protocols, resolve_adaptations)
 
 from .metrics import accuracy, confusion_matrix, json_floats, per_class_accuracy
 from .nets import create_classifier
@@ -116,6 +118,10 @@ class ClassificationTask(Task):
                 protocols: one ``{name: se, ...options}`` or a list of them (a row each); ``null``: none. Each
                 step of an adapting head draws a labelled source batch and an unlabelled target batch of
                 ``batch_size``; an epoch is a pass over the source train split, as for the other protocols.
+            checkpoint_heads: save each head's whole state at the end of every epoch under
+                ``<run>/task_checkpoints/classification/`` (about twice the head's size, with an adapting method's
+                networks), so that a run stopped during its task continues each head from its last epoch and ends
+                exactly as an uninterrupted one; a finished head is taken as it ended. ``false``: none.
         """
 
         net: Literal["se", "lenet"] = "se"
@@ -128,6 +134,7 @@ class ClassificationTask(Task):
         repeats: int = bounded(1, min=1)
         mixed_precision: bool = True
         adaptation: Any = None
+        checkpoint_heads: bool = True
 
         def check(self) -> None:
             """Raise ValueError naming the first bad option (recipes get this through ``domadapt.config.build``)."""
@@ -238,61 +245,115 @@ class ClassificationTask(Task):
                               f"{env.target.num_classes}; classification needs the same classes in both", "data")
         return declared.pop() if declared else None
 
-    def _adapting_batches(self, data: HeadInputs, device: torch.device, layout: torch.memory_format, steps: int,
-                          shuffle: torch.Generator) -> Iterator[HeadBatch]:
-        """Each step's labelled source batch (an epoch a pass over the source, shuffled as the other protocols'
-        heads are) and unlabelled target batch (a cycle through shuffled target train images)."""
+    def _epoch_batches(self, data: HeadInputs, device: torch.device, layout: torch.memory_format, steps: int,
+                       shuffle: torch.Generator, epoch: int, step: int, order: list[torch.Tensor]
+                       ) -> Iterator[HeadBatch]:
+        """One epoch of an adapting head's batches: each step's labelled source batch (the epoch a pass over the
+        source, shuffled as the other protocols' heads are) and unlabelled target batch (a cycle through shuffled
+        target train images; ``order[0]``, the target images not yet drawn, is updated as they are)."""
         cfg = self.config
         n, m = data.train_x.shape[0], data.target_x.shape[0]
-        step, order = 0, torch.empty(0, dtype=torch.long)
-        for epoch in range(cfg.epochs):
-            for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
-                x = data.train_x[idx]
-                if cfg.augment:
-                    x = translate(x, 2, shuffle)
-                if order.numel() < cfg.batch_size:
-                    order = torch.cat((order, torch.randperm(m, generator=shuffle)))
-                t, order = data.target_x[order[:cfg.batch_size]], order[cfg.batch_size:]
-                yield HeadBatch(x.to(device).contiguous(memory_format=layout), data.train_y[idx].to(device),
-                                t.to(device).contiguous(memory_format=layout), step, steps, epoch + 1, shuffle)
-                step += 1
+        for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
+            x = data.train_x[idx]
+            if cfg.augment:
+                x = translate(x, 2, shuffle)
+            if order[0].numel() < cfg.batch_size:
+                order[0] = torch.cat((order[0], torch.randperm(m, generator=shuffle)))
+            t, order[0] = data.target_x[order[0][:cfg.batch_size]], order[0][cfg.batch_size:]
+            yield HeadBatch(x.to(device).contiguous(memory_format=layout), data.train_y[idx].to(device),
+                            t.to(device).contiguous(memory_format=layout), step, steps, epoch + 1, shuffle)
+            step += 1
+
+    def _checkpoint(self, env: TaskEnv, row: str, data: HeadInputs, seed: int,
+                    adaptation: tuple[str, Any] | None) -> tuple[Path | None, Any]:
+        """Where a head's checkpoint goes and what its training is (the options that train it, the net, row,
+        seed, the learner's name, the adapting method's options and a digest of the first inputs)."""
+        cfg = self.config
+        if not cfg.checkpoint_heads or env.checkpoint_dir is None:
+            return None, None
+        options = {k: v for k, v in dataclasses.asdict(cfg).items()
+                   if k not in ("checkpoint_heads", "repeats", "protocols", "adaptation")}
+        if adaptation is not None:
+            own = getattr(adaptation[1], "config", None)
+            options["adaptation"] = [adaptation[0], dataclasses.asdict(own) if dataclasses.is_dataclass(own)
+                                     else repr(own)]
+        digest = hashlib.sha256()
+        tensors = [data.train_x, data.train_y] + ([data.target_x] if adaptation is not None else [])
+        for t in tensors:
+            digest.update(t[:4].float().numpy().tobytes())
+            digest.update(str(tuple(t.shape)).encode())
+        key = json.loads(json.dumps({"net": cfg.net, "row": row, "seed": seed, "method": env.method_name,
+                                     "options": options, "inputs": digest.hexdigest()[:32]}, default=str))
+        return env.checkpoint_dir / "classification" / f"{cfg.net}_{row}_seed{seed}.pt", key
 
     def _fit_and_score(self, env: TaskEnv, protocol: str, data: HeadInputs, num_classes: int, seed: int,
                        adaptation: tuple[str, Any] | None = None) -> dict:
         cfg = self.config
         device = torch.device(env.device)
         n = data.train_x.shape[0]
-        steps = cfg.epochs * -(-n // cfg.batch_size)
+        per_epoch = -(-n // cfg.batch_size)
+        steps = cfg.epochs * per_epoch
         precision = env.precision if cfg.mixed_precision and getattr(env.precision, "dtype", None) else None
         row = protocol if adaptation is None else self.row_name(protocol, adaptation[0])
         title = f"classification head ({row})" if cfg.repeats == 1 else f"classification head ({row}, seed {seed})"
+        path, key = self._checkpoint(env, row, data, seed, adaptation)
         # The head is seeded inside the block and the caller's random state (the core's run) restored after it;
         # under reduced precision it runs channels_last (AMX on CPU, tensor cores on CUDA).
         with HeadTraining(f"classification head ({row})", steps, device, precision=precision,
-                          progress=env.progress, seed=seed, title=title) as run:
+                          progress=env.progress, seed=seed, title=title, checkpoint=path, checkpoint_key=key) as run:
             layout = run.layout
             shuffle = torch.Generator().manual_seed(seed)
             head = create_classifier(cfg.net, in_channels=data.train_x.shape[1], num_classes=num_classes,
                                      image_size=tuple(data.train_x.shape[-2:])).to(device).float()
             head = head.to(memory_format=layout)
+            modules: dict[str, torch.nn.Module] = {"head": head}
+            loop, order = None, [torch.empty(0, dtype=torch.long)]
             if adaptation is not None:
                 spec = HeadSpec.cross_entropy(num_classes, lr=cfg.lr, weight_decay=cfg.weight_decay,
                                               value_range=MODEL_RANGE if protocol == "head_adaptation" else None)
-                net, history = train_adapted_head(run, adaptation[1], head, spec,
-                                                  self._adapting_batches(data, device, layout, steps, shuffle),
-                                                  name=title)
+                loop = AdaptationLoop(run, adaptation[1], head, spec)
+                modules["adaptation"] = adaptation[1]
+            else:
+                run.optimizer(head.parameters(), "adam", cfg.lr, weight_decay=cfg.weight_decay)
+            first_epoch, done = 0, False
+            if run.has_checkpoint():
+                if loop is not None:
+                    # The method sizes its networks and makes its optimiser groups on a first batch before their
+                    # state can be read (what it draws is replaced by the checkpoint's state). Without a
+                    # checkpoint the first step does it, as in a training without checkpoints.
+                    probe = torch.Generator().manual_seed(seed)
+                    loop.start(next(self._epoch_batches(data, device, layout, steps, probe, 0, 0,
+                                                        [order[0].clone()])))
+                saved = run.load_checkpoint(modules, {"shuffle": shuffle})
+                if saved is not None:
+                    first_epoch, done, order = saved["epoch"], saved["done"], [saved["order"]]
+                    if loop is not None:
+                        loop.load_state(saved["loop"])
+                    env.log(f"{title}: continued from its checkpoint after epoch {first_epoch}"
+                            + (" (finished)" if done else ""))
+            for epoch in range(first_epoch, 0 if done else cfg.epochs):
+                head.train()
+                if loop is not None:
+                    for batch in self._epoch_batches(data, device, layout, steps, shuffle, epoch, epoch * per_epoch,
+                                                     order):
+                        loop.step(batch)
+                else:
+                    for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
+                        x = data.train_x[idx]
+                        if cfg.augment:
+                            x = translate(x, 2, shuffle)
+                        with run.autocast():
+                            logits = head(x.to(device).contiguous(memory_format=layout))
+                        run.step(F.cross_entropy(logits.float(), data.train_y[idx].to(device)), epoch + 1)
+                run.save_checkpoint(modules, {"shuffle": shuffle}, {
+                    "epoch": epoch + 1, "done": epoch + 1 == cfg.epochs, "order": order[0],
+                    "loop": loop.state() if loop is not None else None})
+            if loop is not None:
+                if not loop.started:
+                    raise DataError(f"{title}: no batches to train on")
+                net, history = loop.finish()
             else:
                 net, history = head, None
-                run.optimizer(head.parameters(), "adam", cfg.lr, weight_decay=cfg.weight_decay)
-            for epoch in range(cfg.epochs if adaptation is None else 0):
-                head.train()
-                for idx in torch.randperm(n, generator=shuffle).split(cfg.batch_size):
-                    x = data.train_x[idx]
-                    if cfg.augment:
-                        x = translate(x, 2, shuffle)
-                    with run.autocast():
-                        logits = head(x.to(device).contiguous(memory_format=layout))
-                    run.step(F.cross_entropy(logits.float(), data.train_y[idx].to(device)), epoch + 1)
             # The last epoch's head (or what the adaptation method scores: a teacher) is scored: no model
             # selection on the target test set.
             net.eval()

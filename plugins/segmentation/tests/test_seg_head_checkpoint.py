@@ -10,6 +10,7 @@ from test_seg_adaptation import TargetEntropy
 from domadapt.config import build
 from domadapt.head_training import HeadTraining
 from domadapt.tasks import TaskEnv
+from domadapt.testing import stop_after_head_checkpoint
 from domadapt_segmentation.head_fit import fit_head
 from domadapt_segmentation.inputs import TrainingSet
 from domadapt_segmentation.task import SegmentationTask
@@ -41,16 +42,9 @@ def same(a: torch.nn.Module, b: torch.nn.Module) -> bool:
 def test_a_head_stopped_after_an_epoch_continues_and_ends_as_an_uninterrupted_one(tmp_path, monkeypatch, adapt):
     lines: list[str] = []
     whole, whole_info = fit(tmp_path / "whole", lines, adapt)
-    saved = HeadTraining.save_checkpoint
-
-    def stop_after_first(self, *args, **kw):
-        saved(self, *args, **kw)
-        raise KeyboardInterrupt  # the process ends after epoch 1's checkpoint
-
-    monkeypatch.setattr(HeadTraining, "save_checkpoint", stop_after_first)
+    stop_after_head_checkpoint(monkeypatch)  # the process ends after epoch 1's checkpoint
     with pytest.raises(KeyboardInterrupt):
         fit(tmp_path / "stopped", lines, adapt)
-    monkeypatch.setattr(HeadTraining, "save_checkpoint", saved)
     lines.clear()
     resumed, resumed_info = fit(tmp_path / "stopped", lines, adapt)
     assert any("continued from its checkpoint after epoch 1" in line for line in lines)
