@@ -167,8 +167,10 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
         modules: dict[str, torch.nn.Module] = {"head": head}
         if loop is not None:
             modules["adaptation"] = adaptation
-        if path is not None:
-            if loop is not None:  # the method's networks and groups exist before their state is read
+        if run.has_checkpoint():
+            # The method's networks and groups exist before their state is read (what they draw is replaced by
+            # the checkpoint's); without a checkpoint the first step makes them, as without checkpoints.
+            if loop is not None:
                 idx = torch.arange(min(cfg.batch_size, n))
                 loop.start(HeadBatch(data.x[idx].to(device).float(), data.y[idx].to(device).long(),
                                      target.x[idx[:target.x.shape[0]]].to(device).float(), 0, epochs * per_epoch, 1,

@@ -42,6 +42,8 @@ def same(a: torch.nn.Module, b: torch.nn.Module) -> bool:
 def test_a_head_stopped_after_an_epoch_continues_and_ends_as_an_uninterrupted_one(tmp_path, monkeypatch, adapt):
     lines: list[str] = []
     whole, whole_info = fit(tmp_path / "whole", lines, adapt)
+    off, off_info = fit(tmp_path / "off", lines, adapt, checkpoint_heads=False)
+    assert same(off, whole) and off_info == whole_info  # checkpointing changes nothing that is computed
     stop_after_head_checkpoint(monkeypatch)  # the process ends after epoch 1's checkpoint
     with pytest.raises(KeyboardInterrupt):
         fit(tmp_path / "stopped", lines, adapt)
