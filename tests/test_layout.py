@@ -114,3 +114,21 @@ def test_a_data_parallel_run_takes_rank_0s_measured_layout(tmp_path):
     said = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "layout:" in ln]
     assert len(said) == 1  # rank 0 alone measures and says it; every rank trains in its choice
     assert said[0].split("layout: ")[1].startswith("channels_last" if state["channels_last"] else "contiguous")
+
+
+def test_auto_measures_a_multi_domain_recipe_on_one_pair_of_its_domains(tmp_path):
+    domains = {f"d{i}": {"name": "synthetic_shapes", "domain": "AB"[i % 2], "size": 8, "count": 4, "seed": i}
+               for i in range(3)}
+    data = {"name": "fdn_auto", "seed": 1, "data": {"domains": domains, "image_size": 8, "channels": 1,
+                                                    "flip": False},
+            "method": {"name": "fdn", "arch": "linear", "place_channels": 5, "appearance_dim": 3},
+            "losses": {"reconstruction": {"weight": 1.0}, "appearance_compat": {"weight": 0.1}},
+            "train": {"epochs": 1, "decay_epochs": 0, "batch_size": 2, "device": "cpu", "checkpoint_every": 100,
+                      "sample_every": 0, "log_every": 1, "report": False, "channels_last": "auto"}}
+    recipe = parse_recipe(data)
+    prepare_run_dir(tmp_path / "fdn", recipe)
+    lines: list[str] = []
+    trainer = Trainer(recipe, tmp_path / "fdn", show_progress=False, log=lines.append)
+    trainer.fit()
+    assert "measured" in trainer.layout.reason
+    assert any("layout:" in line for line in lines)

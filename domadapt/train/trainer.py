@@ -427,8 +427,9 @@ class Trainer(Checkpoints, HeldOutValidation):
         choice = None
         if self.rank == 0:
             shape = (cfg.batch_size, self.recipe.data.channels, *self.recipe.data.hw)
+            # one pair of the recipe's domains, as a step has (a multi-domain recipe's first two)
             choice = measure_channels_last(method, losses, (shape, shape), self.device, self.precision,
-                                           domains=self.recipe.domain_names)
+                                           domains=tuple(self.recipe.domain_names[:2]))
             self.log(f"layout: {choice.describe()} (train.channels_last: auto)")
         if self.world > 1:
             box = [choice]
