@@ -75,7 +75,9 @@ import tempfile
 import time
 import types
 
-MARK = "@@RESULT "
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from train_step import MARK, rss_kib  # noqa: E402  (the step benchmark's result line and RSS reading)
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO_ROOT = os.path.dirname(HERE)
 # run/train.sh of the released code, except --gpu_ids (0 there) and --dataroot (./CVPRW_kaist there)
@@ -83,11 +85,6 @@ PAPER_FLAGS = ["--no_AA_BB", "--aef", "relu", "--name", "MDII", "--display_port"
                "--gamma_identity", "0", "--no_dropout", "--model", "MDII_gan"]
 RELEASED_PACKAGES = ("models", "options", "util", "data")
 OPTIONAL_DEPS = ("visdom", "dominate")  # in its requirements.txt; imported only by its visualiser / HTML writer
-
-
-def rss_kib() -> int:  # the current RSS
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
 
 
 def git_commit(code: str) -> str | None:

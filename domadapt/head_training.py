@@ -235,32 +235,28 @@ class HeadTraining:
         finally:
             tmp.unlink(missing_ok=True)
 
-    def has_checkpoint(self) -> bool:
-        """Whether :attr:`checkpoint` is a readable checkpoint of this training (its key is
-        :attr:`checkpoint_key`): a caller that must build state before :meth:`load_checkpoint` (an adaptation
-        method's networks) does so only then, and otherwise leaves the training exactly as without checkpoints."""
-        if self.checkpoint is None or not self.checkpoint.is_file():
-            return False
-        try:
-            state = torch.load(self.checkpoint, map_location="cpu", weights_only=True)
-        except Exception:
-            return False
-        return isinstance(state, dict) and state.get("key") == self.checkpoint_key
-
-    def load_checkpoint(self, modules: dict[str, torch.nn.Module], generators: dict[str, torch.Generator]
-                        ) -> dict[str, Any] | None:
+    def load_checkpoint(self, modules: dict[str, torch.nn.Module], generators: dict[str, torch.Generator],
+                        prepare: Callable[[], None] | None = None) -> dict[str, Any] | None:
         """Restore what :meth:`save_checkpoint` wrote, into ``modules``, the optimisers already made (the same
         groups), the scaler, the global random state and ``generators``; returns the caller's ``extra``. ``None``
         (nothing changed) when there is no checkpoint, it cannot be read, or its key differs from
-        :attr:`checkpoint_key`: the head then trains from the start."""
+        :attr:`checkpoint_key`: the head then trains from the start.
+
+        ``prepare`` is called once the file is this training's checkpoint, before its state is matched to the
+        modules and optimisers: a caller whose state must be built first (an adaptation method's networks and
+        optimiser groups) builds it there, and only where there is a checkpoint, so that a training without one
+        runs exactly as without checkpoints."""
         if self.checkpoint is None or not self.checkpoint.is_file():
             return None
         try:
             state = torch.load(self.checkpoint, map_location="cpu", weights_only=True)
         except Exception:  # a half-written or foreign file: train from the start, the next save replaces it
             return None
-        if not isinstance(state, dict) or state.get("key") != self.checkpoint_key or \
-                set(state.get("optimizers", {})) != set(self.optimizers) or \
+        if not isinstance(state, dict) or state.get("key") != self.checkpoint_key:
+            return None
+        if prepare is not None:
+            prepare()
+        if set(state.get("optimizers", {})) != set(self.optimizers) or \
                 set(state.get("modules", {})) != set(modules) or set(state.get("generators", {})) != set(generators):
             return None
         for k, m in modules.items():

@@ -100,8 +100,8 @@ class Checkpoints:
                          f"unreadable file is kept as {self.checkpoint_path.name}.bad")
             return state
 
-    def _restore(self, method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d) -> int:
-        state = self._read_checkpoint()
+    def _restore(self, state, method, losses, opt_g, opt_d, sched_g, sched_d, scaler_g, scaler_d) -> int:
+        """Load ``state`` (what :meth:`_read_checkpoint` read) into the fit's state; returns its step."""
         if state.get("method_name") != self.recipe.method.name:
             raise CheckpointError(f"{self.checkpoint_path} was written by method {state.get('method_name')!r}, "
                                   f"not {self.recipe.method.name!r}")

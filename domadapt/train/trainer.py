@@ -41,7 +41,7 @@ from ..optim import FUSED_ADAM_DEVICES, make_adam
 from ..recipe import Recipe
 from ..rundir import RunDir
 from .callbacks import Callback, standard_callbacks
-from .checkpoint import load_checkpoint, previous_path
+from .checkpoint import load_checkpoint
 from .layout import LayoutChoice, measure_channels_last
 from .precision import Precision, describe_device, resolve_device, resolve_precision, skip_unusable_triton
 from .progress import TrainProgress
@@ -193,7 +193,9 @@ class Trainer(Checkpoints, HeldOutValidation):
         losses = build_losses(r, self.device)
         for i, (_, _, loss) in enumerate(losses):
             loss.seed_state(r.seed * 1000 + i * 10 + self.rank * 100_003)
-        self.layout = self._choose_layout(method, losses)
+        # A resumed run's checkpoint, read once: the layout it trained in, then the rest of its state.
+        saved = self._read_checkpoint() if self.resume and method.trainable and cfg.epochs else None
+        self.layout = self._choose_layout(method, losses, saved)
         method = place_method(method, r, self.device, channels_last=self.layout.channels_last)
         gen_step, disc_step = GeneratorStep(method, losses), DiscriminatorStep(method, losses)
         self.method = method
@@ -203,8 +205,8 @@ class Trainer(Checkpoints, HeldOutValidation):
         self._state = self._new_state(method, losses, gen_step, disc_step)
         step = 0
         self.validation = {"curve": [], "best": None, "best_epoch": None, "stopped": None}
-        if self.resume:
-            step = self._restore(*self._state)
+        if saved is not None:
+            step = self._restore(saved, *self._state)
         if self.validation["stopped"] is not None:
             if self.rank == 0:
                 self.log(f"the run stopped after epoch {self.validation['stopped']} on its held-out criterion "
@@ -411,17 +413,15 @@ class Trainer(Checkpoints, HeldOutValidation):
             x = x.contiguous(memory_format=torch.channels_last)
         return x
 
-    def _choose_layout(self, method: nn.Module, losses: list) -> LayoutChoice:
+    def _choose_layout(self, method: nn.Module, losses: list, saved: dict[str, Any] | None) -> LayoutChoice:
         """The layout this fit trains in: the recipe's, or with ``train.channels_last: auto`` the one kept in the
-        run's checkpoint (a resumed run) or measured now (:func:`~domadapt.train.layout.measure_channels_last`;
+        checkpoint a resumed run read (``saved``) or measured now (:func:`~domadapt.train.layout.measure_channels_last`;
         rank 0 measures and every process takes its choice)."""
         cfg = self.recipe.train
         if cfg.channels_last != "auto":
             return LayoutChoice(bool(cfg.channels_last), "train.channels_last")
-        if self.resume:
-            kept = self._kept_layout()
-            if kept is not None:
-                return LayoutChoice(kept, "kept from the run's checkpoint")
+        if saved is not None and saved.get("channels_last") is not None:
+            return LayoutChoice(bool(saved["channels_last"]), "kept from the run's checkpoint")
         if not method.trainable or cfg.epochs == 0:
             return LayoutChoice(False, "nothing to train")
         choice = None
@@ -436,16 +436,6 @@ class Trainer(Checkpoints, HeldOutValidation):
             dist.broadcast_object_list(box, src=0)
             choice = box[0]
         return choice
-
-    def _kept_layout(self) -> bool | None:
-        """The layout written in the run's checkpoint (``last.pt``, else ``previous.pt``), or None."""
-        for path in (self.checkpoint_path, previous_path(self.checkpoint_path)):
-            try:
-                kept = load_checkpoint(path, map_location="cpu").get("channels_last")
-            except CheckpointError:
-                continue
-            return None if kept is None else bool(kept)
-        return None
 
     def _diverged(self, step: int, value: float, terms: dict[str, torch.Tensor]) -> None:
         bad = [k for k, v in terms.items() if not math.isfinite(float(v))]

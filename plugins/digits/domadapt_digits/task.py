@@ -316,21 +316,22 @@ class ClassificationTask(Task):
             else:
                 run.optimizer(head.parameters(), "adam", cfg.lr, weight_decay=cfg.weight_decay)
             first_epoch, done = 0, False
-            if run.has_checkpoint():
+
+            def build_method() -> None:
+                # The method sizes its networks and makes its optimiser groups on a first batch before their state
+                # can be read (what it draws is replaced by the checkpoint's state). Without a checkpoint the
+                # first step does it, as in a training without checkpoints.
+                probe = torch.Generator().manual_seed(seed)
+                loop.start(next(self._epoch_batches(data, device, layout, steps, probe, 0, 0, [order[0].clone()])))
+
+            saved = run.load_checkpoint(modules, {"shuffle": shuffle},
+                                        prepare=build_method if loop is not None else None)
+            if saved is not None:
+                first_epoch, done, order = saved["epoch"], saved["done"], [saved["order"]]
                 if loop is not None:
-                    # The method sizes its networks and makes its optimiser groups on a first batch before their
-                    # state can be read (what it draws is replaced by the checkpoint's state). Without a
-                    # checkpoint the first step does it, as in a training without checkpoints.
-                    probe = torch.Generator().manual_seed(seed)
-                    loop.start(next(self._epoch_batches(data, device, layout, steps, probe, 0, 0,
-                                                        [order[0].clone()])))
-                saved = run.load_checkpoint(modules, {"shuffle": shuffle})
-                if saved is not None:
-                    first_epoch, done, order = saved["epoch"], saved["done"], [saved["order"]]
-                    if loop is not None:
-                        loop.load_state(saved["loop"])
-                    env.log(f"{title}: continued from its checkpoint after epoch {first_epoch}"
-                            + (" (finished)" if done else ""))
+                    loop.load_state(saved["loop"])
+                env.log(f"{title}: continued from its checkpoint after epoch {first_epoch}"
+                        + (" (finished)" if done else ""))
             for epoch in range(first_epoch, 0 if done else cfg.epochs):
                 head.train()
                 if loop is not None:

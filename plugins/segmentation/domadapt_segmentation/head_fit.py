@@ -167,25 +167,25 @@ def fit_head(cfg: SegmentationTask.Config, env: TaskEnv, net: str, protocol: str
         modules: dict[str, torch.nn.Module] = {"head": head}
         if loop is not None:
             modules["adaptation"] = adaptation
-        if run.has_checkpoint():
+        def build_method() -> None:
             # The method's networks and groups exist before their state is read (what they draw is replaced by
             # the checkpoint's); without a checkpoint the first step makes them, as without checkpoints.
+            idx = torch.arange(min(cfg.batch_size, n))
+            loop.start(HeadBatch(data.x[idx].to(device).float(), data.y[idx].to(device).long(),
+                                 target.x[idx[:target.x.shape[0]]].to(device).float(), 0, epochs * per_epoch, 1,
+                                 torch.Generator().manual_seed(seed)))
+
+        saved = run.load_checkpoint(modules, {"shuffle": shuffle}, prepare=build_method if loop is not None else None)
+        if saved is not None:
+            step, first_epoch, done = saved["step"], saved["epoch"], saved["done"]
+            info, curve = saved["info"], saved["curve"]
+            best, best_epoch, best_state, best_method = (saved["best"], saved["best_epoch"],
+                                                         saved["best_state"], saved["best_method"])
             if loop is not None:
-                idx = torch.arange(min(cfg.batch_size, n))
-                loop.start(HeadBatch(data.x[idx].to(device).float(), data.y[idx].to(device).long(),
-                                     target.x[idx[:target.x.shape[0]]].to(device).float(), 0, epochs * per_epoch, 1,
-                                     torch.Generator().manual_seed(seed)))
-            saved = run.load_checkpoint(modules, {"shuffle": shuffle})
-            if saved is not None:
-                step, first_epoch, done = saved["step"], saved["epoch"], saved["done"]
-                info, curve = saved["info"], saved["curve"]
-                best, best_epoch, best_state, best_method = (saved["best"], saved["best_epoch"],
-                                                             saved["best_state"], saved["best_method"])
-                if loop is not None:
-                    pending = saved["pending"]
-                    loop.load_state(saved["loop"])
-                env.log(f"{title}: continued from its checkpoint after epoch {first_epoch}"
-                        + (" (finished)" if done else ""))
+                pending = saved["pending"]
+                loop.load_state(saved["loop"])
+            env.log(f"{title}: continued from its checkpoint after epoch {first_epoch}"
+                    + (" (finished)" if done else ""))
 
         def save(epoch_done: int, finished: bool) -> None:
             run.save_checkpoint(modules, {"shuffle": shuffle}, {
