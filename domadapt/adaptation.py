@@ -171,6 +171,13 @@ class HeadAdaptation(nn.Module):
         """The network scored on the test split. Default: the head."""
         return head
 
+    def source_predictor(self, head: nn.Module) -> nn.Module:
+        """The network a task scores on source-domain images, its check that the classes are kept on the source
+        (the digits task's ``source_test_accuracy``). Default: :meth:`predictor`. A method whose predictor reads
+        target-domain images only (one that translates its input into the source domain first) gives its
+        source-side counterpart here."""
+        return self.predictor(head)
+
     @classmethod
     def conformance_example(cls, workdir: Any = None) -> dict[str, Any]:
         """Plain options for a tiny instance the conformance kit (``check_adaptation``) builds; files it needs
@@ -374,6 +381,12 @@ class AdaptationLoop:
         """What is scored now (``method.predictor(head)``), in eval mode; the caller puts the head back in train
         mode by the next :meth:`step`."""
         net = self.method.predictor(self.head)
+        net.eval()
+        return net
+
+    def source_predictor(self) -> nn.Module:
+        """What is scored on source-domain images (``method.source_predictor(head)``), in eval mode."""
+        net = self.method.source_predictor(self.head)
         net.eval()
         return net
 

@@ -330,6 +330,29 @@ def test_fused_predictor_matches_a_hand_computation(weight):
     assert torch.allclose(out.exp().sum(1), torch.ones(len(x)), atol=1e-5)
 
 
+@pytest.mark.parametrize("weight", [0.3, 0.0, 1.0])
+def test_source_predictor_is_the_fusion_from_the_source_side(weight):
+    # On source images C_s reads the image and the head its translation G_st(x): the target-side predictor would
+    # send a source image through G_ts, a target-to-source translator.
+    method, head, data = prepared(fusion_weight=weight)
+    with HeadTraining("sbadagan head", 10, "cpu", seed=0) as run:
+        loop = AdaptationLoop(run, method, head, spec())
+        for b in data[:2]:
+            loop.step(b)
+        net = loop.source_predictor()
+        target_net = loop.predictor()
+    assert not net.training and not head.training and not method.C_s.training
+    x = data[5].source
+    with torch.no_grad():
+        out = net(x)
+        p_s = F.softmax(method.C_s(x), 1)
+        p_t = F.softmax(head(method.G_st(x, torch.zeros(len(x), 4))), 1)
+        expected = torch.log(weight * p_s + (1 - weight) * p_t)
+        assert not torch.allclose(out, target_net(x), atol=1e-3)  # not the target-side predictor
+    assert out.shape == (len(x), K) and torch.isfinite(out).all()
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+
+
 # --- nets, sizes, randomness ------------------------------------------------------------------------------------------
 
 

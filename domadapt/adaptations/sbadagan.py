@@ -46,6 +46,8 @@ them (no term while ``M = 0``):
 **Prediction** (:class:`FusedPredictor`): the two classifiers' softmax outputs on a target image combined,
 ``p = w · softmax(C_s(G_ts(x, 0))) + (1 - w) · softmax(C_t(x))``, ``w`` = ``fusion_weight`` (0.5: their mean; 0: the
 head alone; 1: ``C_s`` on the translated image alone), returned as ``log p`` (computed by ``logsumexp``, finite).
+On source images (``source_predictor``, the task's check of the source classes) the same fusion from the source
+side: ``w · softmax(C_s(x)) + (1 - w) · softmax(C_t(G_st(x, 0)))``.
 
 **Networks.** The generators are the official ``generator_google_mnistM`` (:class:`NoiseGenerator`): the noise
 ``z ~ N(0, noise_scale²)`` of ``noise_dim`` dimensions through a linear layer to ``noise_channels`` maps of the
@@ -488,6 +490,12 @@ class SBADAGAN(HeadAdaptation):
 
     def predictor(self, head):
         return FusedPredictor(head, self.G_ts, self.C_s, self.config.fusion_weight)
+
+    def source_predictor(self, head):
+        # The same fusion from the source side: C_s reads the source image, the head its translation to the target,
+        # w · softmax(C_s(x)) + (1 - w) · softmax(C_t(G_st(x, 0))). The target-side predictor would send a source
+        # image through G_ts, a target-to-source translator, and say nothing about the source classes.
+        return FusedPredictor(self.C_s, self.G_st, head, 1.0 - self.config.fusion_weight)
 
     @classmethod
     def conformance_example(cls, workdir=None):

@@ -94,6 +94,16 @@ def check_adaptation(name: str, options: dict[str, Any] | None = None, *,
                   f"its predictor gave {tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__}"
                   f" for a batch of {BATCH}, not finite ({BATCH}, {CLASSES}) logits")
     check.passed("its predictor gives finite (N, classes) logits in eval mode")
+    source_net = method.source_predictor(head)
+    source_net.eval()
+    with torch.no_grad():
+        source_out = source_net(next(_batches(9)).source)
+    check.require(isinstance(source_out, torch.Tensor) and source_out.shape == (BATCH, CLASSES)
+                  and _finite(source_out),
+                  f"its source_predictor gave "
+                  f"{tuple(source_out.shape) if isinstance(source_out, torch.Tensor) else type(source_out).__name__}"
+                  f" for a batch of {BATCH} source images, not finite ({BATCH}, {CLASSES}) logits")
+    check.passed("its source_predictor gives finite (N, classes) logits")
     check.require([h.get("epoch") for h in history] == [1, 2] and
                   all(isinstance(v, float) and v == v for h in history for k, v in h.items() if k != "epoch"),
                   f"its per-epoch logs are {history!r}, not one dict of finite floats per epoch (1, 2)")

@@ -362,19 +362,21 @@ class ClassificationTask(Task):
                 if not loop.started:
                     raise DataError(f"{title}: no batches to train on")
                 net, history = loop.finish()
+                source_net = loop.source_predictor()  # the method's network for source images
             else:
                 net, history = head, None
+                source_net = head
             # The last epoch's head (or what the adaptation method scores: a teacher) is scored: no model
             # selection on the target test set.
             net.eval()
 
-            def predict(images: torch.Tensor) -> torch.Tensor:
+            def predict(model: torch.nn.Module, images: torch.Tensor) -> torch.Tensor:
                 with torch.no_grad(), run.autocast():
-                    return torch.cat([net(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
+                    return torch.cat([model(x.to(device).contiguous(memory_format=layout)).argmax(1).cpu()
                                       for x in images.split(env.batch_size)])
 
-            pred = predict(data.test_x)
-            source_pred = predict(data.source_test_x) if data.source_test_x is not None else None
+            pred = predict(net, data.test_x)
+            source_pred = predict(source_net, data.source_test_x) if data.source_test_x is not None else None
         cm = confusion_matrix(pred, data.test_y, num_classes)
         out = {
             "seed": seed,
@@ -432,7 +434,8 @@ class ClassificationTask(Task):
             accuracy (and its spread), per-class accuracy (percent, ``None`` for a class absent from the test set)
             and confusion matrix (true rows, predicted columns) summed over the heads, train and test sizes, for
             the protocols trained on the source ``source_test_accuracy`` (mean over the heads, on the source test
-            split prepared like their training inputs; present when that split is non-empty and labelled), and
+            split prepared like their training inputs, scored by a head adaptation method's
+            ``source_predictor``; present when that split is non-empty and labelled), and
             with several heads ``heads``: each head's seed, accuracy, per-class accuracy and confusion matrix.
 
         Raises:

@@ -35,6 +35,29 @@ def test_head_adaptation_rows_are_named_by_method_and_never_read_target_labels()
     assert "mask_rate" in result.details["se"]["adaptation_log"][0]
 
 
+def test_source_test_accuracy_is_scored_by_the_methods_source_predictor(monkeypatch):
+    from domadapt.adaptations.dann import DANN
+
+    class Always(torch.nn.Module):  # predicts class `label` for every image
+        def __init__(self, label):
+            super().__init__()
+            self.label = label
+
+        def forward(self, x):
+            return torch.nn.functional.one_hot(torch.full((len(x),), self.label), 10).float()
+
+    env = make_env()
+    labels = env.source.load("test").labels
+    task = make_task(protocols=["head_adaptation"], adaptation={"name": "dann"})
+    plain = task.run(env).details["dann"]
+    assert plain["source_test_accuracy"] > 50.0  # the default: the scored head, trained on the source
+    label = int(labels[0])
+    monkeypatch.setattr(DANN, "source_predictor", lambda self, head: Always(label))
+    routed = make_task(protocols=["head_adaptation"], adaptation={"name": "dann"}).run(make_env()).details["dann"]
+    assert routed["source_test_accuracy"] == pytest.approx(float((labels == label).double().mean()) * 100.0)
+    assert routed["accuracy"] == plain["accuracy"]  # the target test split is still scored by the predictor
+
+
 def test_adapted_head_adaptation_trains_on_the_methods_encodings_of_both_domains():
     method = Routed(channels=2)
     make_task(protocols=["adapted_head_adaptation"], adaptation={"name": "dann"}).run(make_env(method=method))
