@@ -117,8 +117,14 @@ def peak_heap_in_use(run) -> int:
 
 
 # --------------------------------------------------------------------------------------------- workers
+_TORCH_IMPORT: dict = {}  # the RSS right after `import torch`, and the build
+
+
 def setup_torch(args):
+    first = "torch" not in sys.modules
     import torch
+    if first:  # what torch's libraries and their start-up hold before anything of ours is built
+        _TORCH_IMPORT.update(rss_kib=rss_kib(), version=torch.__version__, cuda=torch.version.cuda)
     from domadapt.train.precision import resolve_device, skip_unusable_triton
     torch.set_num_threads(args.threads)
     skip_unusable_triton()  # as the trainer does (a no-op where a GPU is visible)
@@ -234,6 +240,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
         out["cuda_growth_bytes"] = out["cuda_peak_bytes"] - base_cuda
     out["base_rss_split_kib"] = base_split
+    if _TORCH_IMPORT:
+        out["torch_import"] = dict(_TORCH_IMPORT)
     if base_heap is not None and device.type == "cpu":
         # What the allocator maps against what is in use: one more step (untimed, after the peak reading) with
         # glibc's bytes in use sampled.
@@ -394,6 +402,13 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
                   f"in use; heap in use peaks at {gb(heap1)} in one more (sampled) step; so of the {gb(peak_bytes(r))} "
                   f"peak RSS about {gb(peak_bytes(r) - (base - heap0) - heap1)} is memory glibc keeps mapped "
                   f"but not in use at that moment")
+            ti = r.get("torch_import")
+            if ti:
+                build = f"a CUDA {ti['cuda']} build" if ti["cuda"] else "a CPU build"
+                print(f"[{short(size)} {mode}] of the {gb(base)} after building, {gb(ti['rss_kib'] * 1024)} was "
+                      f"resident after `import torch` alone (torch {ti['version']}, {build}"
+                      + (", on a machine without a GPU: its CUDA libraries are loaded all the same)"
+                         if ti["cuda"] and "cuda_peak_bytes" not in r else ")"))
         p = r.get("profile")
         if p:
             top = ", ".join(f"{e['op']} {e['share']:.0%}" for e in p["top"])

@@ -37,3 +37,9 @@ def test_the_step_benchmark_measures_the_auto_layout_at_a_tiny_size(tmp_path):
         assert results[mode]["layout"] == faster
     # convs recomputes no convolution: the FLOPs of the step without checkpointing
     assert results["fast_ckpt_convs"]["gflop_per_step"] == results["fast"]["gflop_per_step"]
+    # what `import torch` alone left resident, and which build, in the worker that measured the step
+    import torch
+    for r in results.values():
+        ti = r["torch_import"]
+        assert ti["version"] == torch.__version__ and ti["cuda"] == torch.version.cuda
+        assert 0 < ti["rss_kib"] <= r["base_rss_kib"]
