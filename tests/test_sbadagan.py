@@ -374,6 +374,18 @@ def test_noise_generator_is_noise_conditioned_and_maps_tanh_into_the_value_range
     assert fixed_net.project is None and torch.equal(fixed_net(x, None), fixed_net(x, torch.zeros(2, 0)))
 
 
+def test_generator_has_the_released_models_parameter_count():
+    # The released notebook's generator (MNIST, 1 channel, to MNIST-M, 3 channels, at 28 x 28) prints 696,083
+    # trainable parameters. Ours maps a domain to one of the same channels: at one channel its output layer has
+    # 2 x (64 + 1) parameters fewer; at three channels its first layer has 2 x 64 x 9 more.
+    def count(net):
+        return sum(p.numel() for p in net.parameters())
+
+    assert count(NoiseGenerator(1, (28, 28))) == 696_083 - 2 * (64 + 1)
+    assert count(NoiseGenerator(3, (28, 28))) == 696_083 + 2 * 64 * 9
+    assert sum(b.numel() for n, b in NoiseGenerator(1, (28, 28)).named_buffers() if "running" in n) == 1_024
+
+
 def test_image_sizes_and_channels_are_checked():
     assert discriminator_side(8, 1) == 2 and discriminator_side(28, 2) == 5 and discriminator_side(8, 2) < 1
     with pytest.raises(ValueError, match="n_layers_d 2"):
