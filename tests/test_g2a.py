@@ -113,6 +113,23 @@ def test_the_networks_on_32x32_follow_the_official_layout():
     assert d.features(torch.zeros(2, 3, 32, 32)).shape == (2, 128, 1, 1)
 
 
+def test_the_networks_have_the_official_parameter_counts():
+    # The official main.py's defaults (nz 512, ngf 64, ndf 64) and its models.py at 32 x 32 with 10 classes: the
+    # generator reads [embedding 2 * ndf = 128, one-hot of K + 1 = 11, noise 512], bias-free transposed convolutions
+    # 651 -> 512 (2 x 2), 512 -> 256 -> 128 -> 64 -> 3 (4 x 4) and batch norms on the first four; the discriminator
+    # has 3 x 3 convolutions 3 -> 64 -> 128 -> 256 -> 128 with biases and batch norms, and heads 128 -> 10, 128 -> 1.
+    def count(net):
+        return sum(p.numel() for p in net.parameters())
+
+    transposed = [(651, 512, 4), (512, 256, 16), (256, 128, 16), (128, 64, 16), (64, 3, 16)]
+    generator = sum(i * o * k for i, o, k in transposed) + 2 * (512 + 256 + 128 + 64)
+    convs = [(3, 64), (64, 128), (128, 256), (256, 128)]
+    discriminator = sum(i * o * 9 + o + 2 * o for i, o in convs) + (128 * 10 + 10) + (128 + 1)
+    assert (generator, discriminator) == (4_090_752, 668_427)
+    assert count(Generator(512 + 128 + 11, 3, (32, 32), ngf=64)) == generator
+    assert count(Discriminator(3, (32, 32), 10, ndf=64)) == discriminator
+
+
 def test_real_images_are_mapped_to_the_generators_range():
     method = G2A(G2A.Config(**SMALL))
     method.spec = spec(value_range=(0.0, 1.0))
