@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from domadapt.adaptation import AdaptationLoop, HeadBatch, HeadSpec, train_adapted_head
-from domadapt.adaptations.adda import ADDA, TargetNetwork
+from domadapt.adaptations.adda import ADDA, TargetNetwork, adversary
 from domadapt.adaptations.se import SelfEnsembling, augment, robust_bce, self_ensembling_loss, warp
 from domadapt.config import build
 from domadapt.errors import RecipeError
@@ -293,6 +293,14 @@ def test_adda_stages_the_source_training_the_switch_and_the_frozen_source_networ
     x = next(batches(1)).target
     torch.testing.assert_close(net(x), method.target.eval()(x))
     assert not torch.allclose(net(x), head.eval()(x))
+
+
+def test_adda_adversary_has_the_official_layers_and_parameter_count():
+    # erictzeng/adda's adversarial discriminator on LeNet's 10 logits: fc 500 - ReLU - fc 500 - ReLU - fc 2.
+    net = adversary(10, [500, 500])
+    assert [(m.in_features, m.out_features) for m in net if isinstance(m, nn.Linear)] == [(10, 500), (500, 500),
+                                                                                        (500, 2)]
+    assert sum(p.numel() for p in net.parameters()) == (10 * 500 + 500) + (500 * 500 + 500) + (500 * 2 + 2) == 257_002
 
 
 def test_adda_adversary_loss_falls_on_separable_domains():
