@@ -11,7 +11,7 @@ from torch import nn
 
 from domadapt.adaptation import (HeadBatch, HeadSpec, grad_reverse, resolve_adaptations,
                                  train_adapted_head)
-from domadapt.adaptations.dann import DANN
+from domadapt.adaptations.dann import DANN, domain_classifier
 from domadapt.errors import RecipeError, TrainingError
 from domadapt.head_training import HeadTraining
 
@@ -108,6 +108,14 @@ def test_resolve_adaptations_builds_each_entry_and_names_bad_ones():
         resolve_adaptations([{"name": "dann"}, {"name": "dann"}])
     with pytest.raises(RecipeError, match="expected a mapping with a head adaptation 'name'"):
         resolve_adaptations(["dann"])
+
+
+def test_dann_domain_classifier_is_the_papers_mnist_one():
+    # Ganin et al.'s MNIST architecture: the domain classifier fc 100 - ReLU - fc 1 on the feature extractor's 768
+    # outputs (48 maps of 4 x 4).
+    net = domain_classifier(768, [100])
+    assert [(m.in_features, m.out_features) for m in net if isinstance(m, nn.Linear)] == [(768, 100), (100, 1)]
+    assert sum(p.numel() for p in net.parameters()) == (768 * 100 + 100) + (100 + 1) == 77_001
 
 
 def test_dann_schedule_follows_the_paper():
