@@ -40,8 +40,9 @@ What each check covers:
 * ``check_adaptation``: created as a recipe creates it (an unknown option refused), it trains a tiny split head
   (batch norm and dropout in it) through :func:`domadapt.adaptation.train_adapted_head` on two epochs of labelled
   source and unlabelled target batches; no parameter is in two optimiser groups; its predictor is a module in eval
-  mode giving finite (N, classes) logits, and so is its source predictor on source images; its logged figures are floats averaged per epoch; the same seed gives the
-  same predictor and logs in a fresh instance; its ``state_dict`` round-trips;
+  mode giving finite (N, classes) logits, and so is its source predictor on source images; its logged figures are
+  floats averaged per epoch; the same seed gives the same predictor and logs in a fresh instance; its
+  ``state_dict`` round-trips;
 * ``check_task``: its tiny recipe is accepted and an unknown ``task`` option is refused at its key path; a tiny
   ``fit`` gives a :class:`~domadapt.tasks.TaskResult` whose rows are numbers, which ``metrics.json`` holds and
   which survives ``to_dict`` / ``from_dict``; its table renders; running the task again with the same seed gives
