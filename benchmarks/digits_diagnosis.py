@@ -49,6 +49,7 @@ from domadapt import api
 
 try:
     from domadapt_digits import task as _digits_task
+    from domadapt_digits.metrics import confusion_matrix
     from domadapt_digits.nets import create_classifier
 except ImportError:  # pragma: no cover - the digits plugin is not installed
     sys.exit("digits_diagnosis needs the digits plugin: pip install -e plugins/digits")
@@ -137,8 +138,7 @@ def train_judge(x: torch.Tensor, y: torch.Tensor, epochs: int, num_classes: int)
 
 
 def class_map(pred: torch.Tensor, y: torch.Tensor, num_classes: int) -> dict[str, list]:
-    cm = torch.zeros(num_classes, num_classes, dtype=torch.long)
-    cm.index_put_((y, pred), torch.ones_like(pred), accumulate=True)
+    cm = confusion_matrix(pred.cpu(), y, num_classes)
     return {str(c): [int(cm[c].argmax()), round(float(cm[c].max() / cm[c].sum().clamp(min=1)) * 100.0, 1)]
             for c in range(num_classes)}
 

@@ -310,14 +310,20 @@ def test_the_head_learns_from_g_st_images():
     assert changed(before, head)
 
 
-@pytest.mark.parametrize("weight", [0.3, 0.0, 1.0])
-def test_fused_predictor_matches_a_hand_computation(weight):
+def trained_predictors(weight):
+    """A method trained two steps at ``fusion_weight`` ``weight``: it, its head, the batches, and the loop's
+    predictor and source predictor."""
     method, head, data = prepared(fusion_weight=weight)
     with HeadTraining("sbadagan head", 10, "cpu", seed=0) as run:
         loop = AdaptationLoop(run, method, head, spec())
         for b in data[:2]:
             loop.step(b)
-        net = loop.predictor()
+        return method, head, data, loop.predictor(), loop.source_predictor()
+
+
+@pytest.mark.parametrize("weight", [0.3, 0.0, 1.0])
+def test_fused_predictor_matches_a_hand_computation(weight):
+    method, head, data, net, _ = trained_predictors(weight)
     assert isinstance(net, FusedPredictor) and not net.training and not head.training
     x = data[5].target
     with torch.no_grad():
@@ -334,13 +340,7 @@ def test_fused_predictor_matches_a_hand_computation(weight):
 def test_source_predictor_is_the_fusion_from_the_source_side(weight):
     # On source images C_s reads the image and the head its translation G_st(x): the target-side predictor would
     # send a source image through G_ts, a target-to-source translator.
-    method, head, data = prepared(fusion_weight=weight)
-    with HeadTraining("sbadagan head", 10, "cpu", seed=0) as run:
-        loop = AdaptationLoop(run, method, head, spec())
-        for b in data[:2]:
-            loop.step(b)
-        net = loop.source_predictor()
-        target_net = loop.predictor()
+    method, head, data, target_net, net = trained_predictors(weight)
     assert not net.training and not head.training and not method.C_s.training
     x = data[5].source
     with torch.no_grad():
