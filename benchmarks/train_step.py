@@ -10,6 +10,8 @@ fast_ckpt_convs / fast_ckpt_blocks / fast_ckpt_nets: fast plus activation checkp
 Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
 tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
 --released-code PATH also times the released MDII code itself in the same run (benchmarks/released_mdii.py).
+--isa avx2 runs every process (the released code's too) as on an AVX2-only x86 CPU: oneDNN, PyTorch's kernels and
+MKL limited to AVX2 (ONEDNN_MAX_CPU_ISA, ATEN_CPU_CAPABILITY, MKL_ENABLE_INSTRUCTIONS), so `auto` picks fp32.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ REFERENCE = {"s_per_step": 7.0, "pairs_per_s": 0.14, "gflop_per_step": 791.0, "p
 CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_convs": "convs", "fast_ckpt_blocks": "blocks",
               "fast_ckpt_nets": "nets"}
 TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
+# --isa LEVEL: the environment that limits every library's instructions to LEVEL, read at their start-up
+ISA_ENV = {"avx2": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
+           "avx512": {"ONEDNN_MAX_CPU_ISA": "AVX512_CORE", "ATEN_CPU_CAPABILITY": "avx512",
+                      "MKL_ENABLE_INSTRUCTIONS": "AVX512"}}
 
 
 def parse_size(text: str) -> dict:
@@ -240,6 +246,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         out["cuda_peak_bytes"] = torch.cuda.max_memory_allocated(device)
         out["cuda_growth_bytes"] = out["cuda_peak_bytes"] - base_cuda
     out["base_rss_split_kib"] = base_split
+    from domadapt.hardware import cpu_summary
+    out["cpu"] = cpu_summary()  # as this process sees it: with --isa, the limit and PyTorch's kernel level
     if _TORCH_IMPORT:
         out["torch_import"] = dict(_TORCH_IMPORT)
     if base_heap is not None and device.type == "cpu":
@@ -259,11 +267,79 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     return out
 
 
+def conv_flops(name: str, shapes: list, args: list) -> tuple[str, float] | None:
+    """(direction, FLOPs) of one profiled ``aten::convolution`` (forward) or ``aten::convolution_backward`` call
+    from its recorded input shapes and arguments; direction is ``fwd``, ``grad input``, ``grad weight`` or
+    ``grad input+weight``. None for other ops or calls whose arguments were not recorded."""
+    try:
+        if name == "aten::convolution":
+            x, w = shapes[0], shapes[1]
+            stride, padding, dilation, transposed, out_pad, groups = args[3:9]
+            mask = None
+        elif name == "aten::convolution_backward":
+            x, w = shapes[1], shapes[2]
+            stride, padding, dilation, transposed, out_pad, groups, mask = args[4:11]
+        else:
+            return None
+        n, c_in, *spatial = x
+        k = 1
+        for d in w[2:]:
+            k *= d
+        if transposed:  # every input pixel meets the whole kernel: 2 * N * Cin * H * W * Cout/g * kh * kw
+            per = 2 * n * c_in
+            for d in spatial:
+                per *= d
+            flops = per * w[1] * k
+        else:
+            out = [(size + 2 * p - dil * (kd - 1) - 1) // st + 1
+                   for size, p, dil, kd, st in zip(spatial, padding, dilation, w[2:], stride)]
+            per = 2 * n * w[0]
+            for d in out:
+                per *= d
+            flops = per * (c_in // groups) * k
+    except (TypeError, ValueError, IndexError):
+        return None
+    if mask is None:
+        return "fwd", float(flops)
+    parts = [part for part, on in zip(("input", "weight"), mask[:2]) if on]
+    if not parts:
+        return None
+    return "grad " + "+".join(parts), float(flops * len(parts))
+
+
+def conv_table(events) -> list[dict]:
+    """The step's convolutions grouped by direction and shape: calls, inclusive ms, GFLOP and GFLOP/s each."""
+    groups: dict[tuple, dict] = {}
+    for e in events:
+        if e.name not in ("aten::convolution", "aten::convolution_backward"):
+            continue
+        found = conv_flops(e.name, e.input_shapes, list(getattr(e, "concrete_inputs", []) or []))
+        if found is None:
+            continue
+        direction, flops = found
+        shapes = e.input_shapes
+        x, w = (shapes[0], shapes[1]) if e.name == "aten::convolution" else (shapes[1], shapes[2])
+        args = list(e.concrete_inputs)
+        stride, transposed = (args[3], args[6]) if e.name == "aten::convolution" else (args[4], args[7])
+        key = (direction, tuple(x), tuple(w), tuple(stride), bool(transposed))
+        g = groups.setdefault(key, {"direction": direction, "input": list(x), "weight": list(w),
+                                    "stride": list(stride), "transposed": bool(transposed), "calls": 0, "ms": 0.0,
+                                    "gflop": 0.0})
+        g["calls"] += 1
+        g["ms"] += e.cpu_time_total / 1e3
+        g["gflop"] += flops / 1e9
+    rows = sorted(groups.values(), key=lambda g: -g["ms"])
+    for g in rows:
+        g["gflop_per_s"] = g["gflop"] / (g["ms"] / 1e3) if g["ms"] else 0.0
+    return rows
+
+
 def profile_step(torch, run) -> dict:
     from torch.profiler import ProfilerActivity, profile
     acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if torch.cuda.is_available() else [])
-    with profile(activities=acts) as prof:
+    with profile(activities=acts, record_shapes=True) as prof:
         run()
+    convs = conv_table(prof.events())
     events = [(e.key, e.self_cpu_time_total / 1e3) for e in prof.key_averages()]
     total = sum(ms for _, ms in events) or 1e-9
     top = sorted(events, key=lambda e: -e[1])[:8]
@@ -272,6 +348,7 @@ def profile_step(torch, run) -> dict:
         return sum(ms for k, ms in events if any(w in k for w in words)) / total
 
     return {"total_self_ms": total, "top": [{"op": k, "self_ms": ms, "share": ms / total} for k, ms in top],
+            "convs": convs,
             "conv_share": share("conv"), "copy_share": share("aten::copy_", "aten::to", "contiguous"),
             "pad_share": share("reflection_pad"), "norm_share": share("batch_norm", "instance_norm")}
 
@@ -416,6 +493,18 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
                   f"convs {p['conv_share']:.0%}, outside convs {1 - p['conv_share']:.0%} (dtype/layout copies "
                   f"{p['copy_share']:.0%}, reflection pad {p['pad_share']:.0%}, norms {p['norm_share']:.0%}); "
                   f"top 8 by self CPU: {top}")
+            rate = conv.get("fp32 contiguous", {}).get("tflop_per_s") if conv else None
+            if p.get("convs"):
+                print(f"[{short(size)} {mode}] the step's convolutions by time (inclusive ms of the profiled step; "
+                      f"the same run's standalone 3x3 convolution: "
+                      + (f"{rate * 1e3:.0f} GFLOP/s fp32 contiguous" if rate else "not measured") + "):")
+                for g in p["convs"][:12]:
+                    kind = "transposed " if g["transposed"] else ""
+                    vs = f", {g['gflop_per_s'] / (rate * 1e3):.2f}x standalone" if rate else ""
+                    print(f"    {g['direction']:<17} {kind}in {tuple(g['input'])} w {tuple(g['weight'])} stride "
+                          f"{tuple(g['stride'])}: {g['calls']} calls, {g['ms']:.0f} ms "
+                          f"({g['ms'] / p['total_self_ms']:.0%}), {g['gflop']:.1f} GFLOP, "
+                          f"{g['gflop_per_s']:.0f} GFLOP/s{vs}")
 
 
 def main(argv=None):
@@ -435,6 +524,10 @@ def main(argv=None):
                     help="a checkout of the released MDII code (sejong-rcv/MDII, outside this repository): its "
                          "training step is timed in the same run (benchmarks/released_mdii.py) at 128x128, batch 1, "
                          "and each fast mode at 128:3:1 is compared with it")
+    ap.add_argument("--isa", default=None, choices=list(ISA_ENV),
+                    help="run every process with oneDNN, PyTorch's kernels and MKL limited to this instruction set "
+                         "(avx2: as on an AVX2-only CPU, where `auto` is fp32; avx512: AVX-512 without bf16); an "
+                         "emulation on a newer x86 CPU, not that CPU")
     ap.add_argument("--json", default=None, help="write every number to this file")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -442,12 +535,15 @@ def main(argv=None):
     if args.worker:
         return worker_main(args)
     args.sizes = args.sizes or [parse_size(text) for text in DEFAULT_SIZES]
+    if args.isa:  # before torch starts here; every worker and the released code's process inherit it
+        os.environ.update(ISA_ENV[args.isa])
     import torch
     from domadapt.hardware import cpu_summary
     from domadapt.train.precision import cpu_has_native_bf16
     header = {"torch": torch.__version__, "threads": args.threads, "cpu": cpu_summary(),
               "native bf16": cpu_has_native_bf16(), "device": args.device,
               "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else "none",
+              "isa limit": " ".join(f"{k}={v}" for k, v in ISA_ENV[args.isa].items()) if args.isa else "none",
               "load avg before": round(os.getloadavg()[0], 2)}
     print(" | ".join(f"{k}: {v}" for k, v in header.items()), flush=True)
     conv = spawn(args, {"kind": "conv"})

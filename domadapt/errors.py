@@ -109,6 +109,10 @@ class ResourceError(DomadaptError):
     """A run needs more of a resource (memory, disk) than the machine has."""
 
 
+class SettingError(DomadaptError, ValueError):
+    """An environment variable that domadapt reads holds a value it cannot use."""
+
+
 class Interrupted(DomadaptError):
     """A run was stopped by a signal (SIGINT, SIGTERM) after writing its checkpoint.
 

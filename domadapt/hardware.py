@@ -9,6 +9,12 @@ to the plain path and say so, or refuse in one line naming what is missing.
 Probes run the operation itself on a tiny tensor (the CPU flags say what the processor has, not what the installed
 build of oneDNN accepts) and are cached, so asking again costs a dictionary lookup. :func:`cpu_info` and
 :func:`cpu_summary` describe the processor for benchmark headers and reports.
+
+oneDNN's own limit on the instructions it uses, ``ONEDNN_MAX_CPU_ISA`` (or its older name ``DNNL_MAX_CPU_ISA``),
+is honoured: a flag above the limit counts as absent, so ``precision: auto`` does not pick bf16 where oneDNN is
+told not to compute it natively. With ``ATEN_CPU_CAPABILITY`` (PyTorch's own kernels) and
+``MKL_ENABLE_INSTRUCTIONS`` (MKL's GEMMs) set to the same level, a newer x86 CPU runs as one of that level would,
+which is how ``benchmarks/train_step.py --isa avx2`` measures the AVX2-only path on a machine that is not one.
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ from pathlib import Path
 
 import torch
 
+from .errors import SettingError
+
 __all__ = ["Capability", "CPUInfo", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op",
-           "RELEVANT_FLAGS", "skip_unusable_triton"]
+           "ISA_LIMITS", "isa_limit", "RELEVANT_FLAGS", "skip_unusable_triton"]
 
 # The CPU flags that decide a fast path, in the order a summary lists them.
 RELEVANT_FLAGS = ("avx2", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16", "avx512_fp16",
@@ -42,15 +50,52 @@ class Capability:
         return self.available
 
 
+# oneDNN's ISA names (ONEDNN_MAX_CPU_ISA) -> the flags of RELEVANT_FLAGS that the level still allows. A level not
+# listed here (DEFAULT, ALL, the AVX10 / AMX levels and any newer one) limits none of them.
+_AVX512 = ("avx2", "avx512f", "avx512bw", "avx512vl", "avx512dq")
+ISA_LIMITS: dict[str, tuple[str, ...]] = {
+    "SSE41": (), "AVX": (), "AVX2": ("avx2",), "AVX2_VNNI": ("avx2",), "AVX2_VNNI_2": ("avx2", "avx_ne_convert"),
+    "AVX512_CORE": _AVX512, "AVX512_CORE_VNNI": _AVX512, "AVX512_CORE_BF16": _AVX512 + ("avx512_bf16",),
+    "AVX512_CORE_FP16": _AVX512 + ("avx512_bf16", "avx512_fp16", "avx_ne_convert"),
+    "AVX10_1_512": _AVX512 + ("avx512_bf16", "avx512_fp16", "avx_ne_convert"),
+}
+
+
+def isa_limit() -> tuple[str, str] | None:
+    """The limit that ``ONEDNN_MAX_CPU_ISA`` (or ``DNNL_MAX_CPU_ISA``) sets on oneDNN, as (variable, level in upper
+    case), or None where neither is set or the level limits none of :data:`RELEVANT_FLAGS`.
+
+    Raises :class:`~domadapt.errors.SettingError`, naming the variable and its value, for a level oneDNN does not
+    know, so that a misspelt level does not go unnoticed and a measurement run at a level other than the one asked
+    for."""
+    for var in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):
+        value = os.environ.get(var, "").strip()
+        if not value:
+            continue
+        level = value.upper()
+        if level in ISA_LIMITS:
+            return var, level
+        if level in ("DEFAULT", "ALL") or level.startswith(("AVX10_", "AVX512_CORE_AMX")):
+            return None
+        raise SettingError(f"{var}={value!r} is not an instruction set oneDNN knows: use one of "
+                         f"{', '.join(sorted(ISA_LIMITS))}, or DEFAULT")
+    return None
+
+
 @dataclass(frozen=True)
 class CPUInfo:
     """The processor: its model name, architecture, the flags of :data:`RELEVANT_FLAGS` it has, and the SIMD level
-    PyTorch's own kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``: ``AVX2``, ``AVX512``, …)."""
+    PyTorch's own kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``: ``AVX2``, ``AVX512``, …).
+
+    Where oneDNN is limited (:func:`isa_limit`), ``flags`` holds only those the limit allows, ``limit`` names it
+    (``ONEDNN_MAX_CPU_ISA=AVX2``) and ``masked`` lists the flags that the processor has but the limit removed."""
 
     model: str
     arch: str
     flags: frozenset[str]
     torch_capability: str
+    limit: str = ""
+    masked: frozenset[str] = frozenset()
 
     def has(self, flag: str) -> bool:
         return flag in self.flags
@@ -103,8 +148,16 @@ def cpu_info() -> CPUInfo:
         capability = torch.backends.cpu.get_cpu_capability()
     except (AttributeError, RuntimeError):
         capability = "unknown"
-    return CPUInfo(model or platform.processor() or "unknown CPU", platform.machine() or "unknown",
-                   frozenset(f for f in RELEVANT_FLAGS if f in flags), capability)
+    present = frozenset(f for f in RELEVANT_FLAGS if f in flags)
+    limit, masked = "", frozenset()
+    found = isa_limit()
+    if found is not None:
+        var, level = found
+        limit = f"{var}={level}"
+        masked = present - set(ISA_LIMITS[level])
+        present = present - masked
+    return CPUInfo(model or platform.processor() or "unknown CPU", platform.machine() or "unknown", present,
+                   capability, limit, masked)
 
 
 def cpu_summary() -> str:
@@ -118,6 +171,9 @@ def cpu_summary() -> str:
     flags = ", ".join(present) if present else "none of " + ", ".join(shown)
     if present and absent:
         flags += "; no " + ", ".join(absent)
+    if info.limit:
+        hidden = [f for f in shown if f in info.masked]
+        flags += f" ({info.limit}" + (f": {', '.join(hidden)} not used" if hidden else "") + ")"
     return f"{info.model} ({info.arch}): {flags} | torch kernels {info.torch_capability}"
 
 
@@ -129,6 +185,10 @@ def native_bf16() -> Capability:
     for flag in ("amx_bf16", "avx512_bf16"):
         if info.has(flag):
             return Capability("native bf16", True, f"this CPU ({info.model}) has {flag}")
+    hidden = [f for f in ("amx_bf16", "avx512_bf16") if f in info.masked]
+    if hidden:
+        return Capability("native bf16", False, f"this CPU ({info.model}) has {hidden[0]}, but {info.limit} keeps "
+                                                f"oneDNN from using it")
     if not info.flags and info.arch in ("x86_64", "AMD64"):  # flags unreadable: ask oneDNN
         try:
             if torch.ops.mkldnn._is_mkldnn_bf16_supported():

@@ -118,3 +118,71 @@ def test_fit_says_once_which_precision_and_fast_paths_it_took(tmp_path, precisio
     assert ("subnormals flushed to zero" in said[0]) == torch.set_flush_denormal(True)
     torch.set_flush_denormal(False)
     assert result.train_seconds > 0
+
+
+@pytest.fixture
+def fresh_probes():
+    """cpu_info and native_bf16 are read once per process: clear them around a test that changes what they read."""
+    def clear():
+        hardware.cpu_info.cache_clear()
+        hardware.native_bf16.cache_clear()
+    clear()
+    yield
+    clear()
+
+
+@pytest.fixture
+def bf16_cpu(monkeypatch, fresh_probes):
+    """A CPU with AVX-512 BF16 (no AMX), whatever this machine is."""
+    flags = {"avx2", "avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16", "sse4_2"}
+    monkeypatch.setattr(hardware, "_read_cpuinfo", lambda: ("Test EPYC", set(flags)))
+    for var in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):
+        monkeypatch.delenv(var, raising=False)
+
+
+def test_onednn_isa_limit_removes_the_flags_above_it(monkeypatch, bf16_cpu):
+    assert cpu_info().kind == "AVX-512 BF16" and not cpu_info().limit and native_bf16()
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx2")
+    hardware.cpu_info.cache_clear()
+    hardware.native_bf16.cache_clear()
+    info = cpu_info()
+    assert info.kind == "AVX2" and info.flags == {"avx2"} and info.limit == "ONEDNN_MAX_CPU_ISA=AVX2"
+    assert info.masked == {"avx512f", "avx512bw", "avx512vl", "avx512dq", "avx512_bf16"}
+    cap = native_bf16()
+    assert not cap and cap.reason == ("this CPU (Test EPYC) has avx512_bf16, but ONEDNN_MAX_CPU_ISA=AVX2 keeps oneDNN "
+                                      "from using it")
+    assert resolve_precision("auto", CPU).name == "fp32"
+    assert "(ONEDNN_MAX_CPU_ISA=AVX2: avx512f, avx512_bf16 not used)" in cpu_summary()
+
+
+@pytest.mark.parametrize("var,value,kind", [("DNNL_MAX_CPU_ISA", "AVX512_CORE", "AVX-512"),
+                                            ("ONEDNN_MAX_CPU_ISA", "avx512_core_bf16", "AVX-512 BF16"),
+                                            ("ONEDNN_MAX_CPU_ISA", "DEFAULT", "AVX-512 BF16"),
+                                            ("ONEDNN_MAX_CPU_ISA", "AVX10_1_512_AMX", "AVX-512 BF16"),
+                                            ("ONEDNN_MAX_CPU_ISA", "SSE41", "x86_64")])
+def test_each_onednn_level_keeps_what_it_allows(monkeypatch, bf16_cpu, var, value, kind):
+    monkeypatch.setattr(hardware.platform, "machine", lambda: "x86_64")
+    monkeypatch.setenv(var, value)
+    assert cpu_info().kind == kind
+    assert bool(native_bf16()) == (kind == "AVX-512 BF16")
+
+
+def test_an_unknown_onednn_level_is_refused_naming_it(monkeypatch, bf16_cpu):
+    from domadapt.errors import DomadaptError
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx3")
+    with pytest.raises(DomadaptError, match=r"ONEDNN_MAX_CPU_ISA='avx3' is not an instruction set oneDNN knows"):
+        cpu_info()
+
+
+def test_fit_refuses_an_unknown_onednn_level_in_one_line(tmp_path, monkeypatch, fresh_probes):
+    import yaml
+    from typer.testing import CliRunner
+
+    from domadapt.cli import app
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx3")
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text(yaml.safe_dump(_tiny("auto")))
+    res = CliRunner().invoke(app, ["fit", str(recipe), "--out", str(tmp_path / "run"), "--quiet"])
+    assert res.exit_code != 0 and "Traceback" not in res.output
+    assert "ONEDNN_MAX_CPU_ISA='avx3' is not an instruction set oneDNN knows" in res.output
+    assert not (tmp_path / "run" / "checkpoints").exists()
