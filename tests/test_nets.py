@@ -415,3 +415,35 @@ def test_convs_checkpointing_under_bf16_autocast_runs_a_generator_applied_twice(
         assert all(torch.allclose(a, b, rtol=0, atol=4e-3 * scale) for a, b in zip(grads["none"], grads[level]))
     # and not by accident: the gradients are not all zero
     assert scale > 0
+
+
+def test_convs_checkpointing_runs_where_checkpoint_has_no_respect_saved_tensors_hooks(monkeypatch):
+    """PyTorch before 2.14 has no ``respect_saved_tensors_hooks`` argument, and its ``checkpoint`` hands any
+    argument it does not name to the checkpointed function: ``convs`` failed there with a TypeError. Here a
+    ``checkpoint`` of that older signature stands in for the real one, and the gradients equal those of ``none``."""
+    import copy
+
+    import torch.utils.checkpoint as ckpt
+
+    from domadapt.nets import set_checkpointing
+
+    real = ckpt.checkpoint
+
+    def older(function, *args, use_reentrant=None, context_fn=ckpt.noop_context_fn, determinism_check="default",
+              debug=False, early_stop=True, **kwargs):
+        return real(lambda *a: function(*a, **kwargs), *args, use_reentrant=use_reentrant, context_fn=context_fn,
+                    determinism_check=determinism_check, debug=debug, early_stop=early_stop)
+
+    torch.manual_seed(0)
+    base = ResnetGenerator(3, 3, ngf=4, n_blocks=2)
+    x = torch.randn(2, 3, 16, 16)
+    grads = {}
+    for level in ("none", "convs"):
+        gen = copy.deepcopy(base)
+        set_checkpointing(gen, level)
+        with monkeypatch.context() as m:
+            m.setattr(ckpt, "checkpoint", older)
+            gen(x).square().mean().backward()
+        grads[level] = [p.grad.clone() for p in gen.parameters()]
+    assert all(torch.allclose(a, b, rtol=1e-5, atol=1e-7) for a, b in zip(grads["none"], grads["convs"]))
+    assert max(g.abs().max().item() for g in grads["none"]) > 0

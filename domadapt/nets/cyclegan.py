@@ -17,6 +17,7 @@ Norms and padding are chosen by name (``"instance"``, ``"batch"``, ``"none"``; `
 from __future__ import annotations
 
 import functools
+import inspect
 import typing
 from typing import Callable, Literal, Union
 
@@ -211,6 +212,16 @@ def _without_autocast_cache(fn: Callable[..., torch.Tensor]) -> Callable[..., to
     return run
 
 
+def _checkpoint_takes(name: str) -> bool:
+    """Whether this PyTorch's ``torch.utils.checkpoint.checkpoint`` has the keyword argument ``name`` (anything
+    it does not name goes on to the checkpointed function, which would fail on it)."""
+    fn = torch.utils.checkpoint.checkpoint
+    try:
+        return name in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
 def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: torch.Tensor):
     """Run ``fn(*args)``; when ``enabled`` and autograd is recording, keep only the inputs and recompute the rest
     in the backward pass (non-reentrant activation checkpointing: nests, and replays autocast and RNG state).
@@ -220,9 +231,11 @@ def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: to
         if enabled == "convs":
             context = functools.partial(torch.utils.checkpoint.create_selective_checkpoint_contexts,
                                         _keep_convolutions)
-            # respect_saved_tensors_hooks: what it keeps goes through saved-tensor hooks like any saved tensor
+            # respect_saved_tensors_hooks (PyTorch 2.14 on): what it keeps goes through saved-tensor hooks like any
+            # saved tensor, so the trainer's memory estimate counts it; older versions have no such argument
+            extra = {"respect_saved_tensors_hooks": True} if _checkpoint_takes("respect_saved_tensors_hooks") else {}
             return torch.utils.checkpoint.checkpoint(_without_autocast_cache(fn), *args, use_reentrant=False,
-                                                     context_fn=context, respect_saved_tensors_hooks=True)
+                                                     context_fn=context, **extra)
         return torch.utils.checkpoint.checkpoint(fn, *args, use_reentrant=False)
     return fn(*args)
 
