@@ -232,7 +232,8 @@ def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: to
             context = functools.partial(torch.utils.checkpoint.create_selective_checkpoint_contexts,
                                         _keep_convolutions)
             # respect_saved_tensors_hooks (PyTorch 2.14 on): what it keeps goes through saved-tensor hooks like any
-            # saved tensor, so the trainer's memory estimate counts it; older versions have no such argument
+            # saved tensor, so the trainer's memory estimate counts it; older versions have no such argument (and
+            # hand what they do not name to the function)
             extra = {"respect_saved_tensors_hooks": True} if _checkpoint_takes("respect_saved_tensors_hooks") else {}
             return torch.utils.checkpoint.checkpoint(_without_autocast_cache(fn), *args, use_reentrant=False,
                                                      context_fn=context, **extra)
