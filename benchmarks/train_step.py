@@ -493,11 +493,14 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
                   f"convs {p['conv_share']:.0%}, outside convs {1 - p['conv_share']:.0%} (dtype/layout copies "
                   f"{p['copy_share']:.0%}, reflection pad {p['pad_share']:.0%}, norms {p['norm_share']:.0%}); "
                   f"top 8 by self CPU: {top}")
-            rate = conv.get("fp32 contiguous", {}).get("tflop_per_s") if conv else None
+            # the standalone convolution in the step's own precision and layout where it was measured so
+            ref = f"{r['precision']} {r['layout']}"
+            ref = ref if ref in (conv or {}) else "fp32 contiguous"
+            rate = conv.get(ref, {}).get("tflop_per_s") if conv else None
             if p.get("convs"):
                 print(f"[{short(size)} {mode}] the step's convolutions by time (inclusive ms of the profiled step; "
                       f"the same run's standalone 3x3 convolution: "
-                      + (f"{rate * 1e3:.0f} GFLOP/s fp32 contiguous" if rate else "not measured") + "):")
+                      + (f"{rate * 1e3:.0f} GFLOP/s {ref}" if rate else "not measured") + "):")
                 for g in p["convs"][:12]:
                     kind = "transposed " if g["transposed"] else ""
                     vs = f", {g['gflop_per_s'] / (rate * 1e3):.2f}x standalone" if rate else ""

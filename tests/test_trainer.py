@@ -446,6 +446,35 @@ def test_triton_is_kept_out_of_a_process_without_a_gpu_unless_asked(keep):
     assert out == (["True", "False", "False"] if not keep else ["False", "True", "True"])
 
 
+_FIT_TRITON_PROBE = """
+import sys, tempfile
+from domadapt.api import fit
+from domadapt.recipe import parse_recipe
+from domadapt.testing import tiny_recipe_data
+data = tiny_recipe_data()
+data["train"].update({"epochs": 1, "decay_epochs": 0, "steps_per_epoch": 1, "device": "cpu", "report": False})
+data.pop("task", None)
+fit(parse_recipe(data), tempfile.mkdtemp() + "/run", log=lambda *a, **k: None)
+print("torchvision" in sys.modules, "torch._dynamo" in sys.modules, sys.modules.get("triton") is not None)
+"""
+
+
+def test_a_whole_fit_keeps_triton_out_although_its_data_pipeline_imports_torchvision():
+    """torchvision imports torch._dynamo, which imports triton: the data pipeline's import of torchvision came
+    before the trainer's own call, so every fit without a GPU had triton loaded (about 75 MB resident)."""
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is visible: triton is wanted here")
+    import importlib.metadata
+    try:
+        importlib.metadata.distribution("triton")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("triton is not installed")
+    env = {k: v for k, v in os.environ.items() if k != "DOMADAPT_KEEP_TRITON"}
+    out = subprocess.run([sys.executable, "-c", _FIT_TRITON_PROBE], capture_output=True, text=True, env=env,
+                         check=True).stdout.split()
+    assert out[-3:] == ["True", "True", "False"]
+
+
 def test_adam_is_fused_where_the_device_has_the_kernel_and_steps_like_the_default():
     from domadapt.train.trainer import make_adam
     torch.manual_seed(0)

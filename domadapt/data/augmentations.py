@@ -32,10 +32,16 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import torch
-from torchvision.transforms.v2 import InterpolationMode
-from torchvision.transforms.v2 import functional as TF
 
 from ..config import bounded
+from ..hardware import skip_unusable_triton
+
+# torchvision imports torch._dynamo, and torch._dynamo imports triton wherever the package is installed: about 75 MB
+# resident in every process that builds a data pipeline, for a compiler that only runs on a GPU. Where none is
+# visible it is kept out first (the trainer's own call, before the first optimiser step, would come too late).
+skip_unusable_triton()
+from torchvision.transforms.v2 import InterpolationMode  # noqa: E402
+from torchvision.transforms.v2 import functional as TF  # noqa: E402
 
 __all__ = ["Transform", "Flip", "RandomCrop", "ColorJitter", "FourCornerPerspective", "apply_all"]
 

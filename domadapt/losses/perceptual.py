@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..errors import RecipeError
-from ..nets.pretrained import find_pretrained_weights, pretrained_state_dict, quiet_partial_load
+from ..nets.pretrained import find_pretrained_weights, import_timm, pretrained_state_dict, quiet_partial_load
 from .base import ConstraintLoss
 
 __all__ = ["PerceptualLoss"]
@@ -121,7 +121,7 @@ class PerceptualLoss(ConstraintLoss):
     @staticmethod
     def _check_backbone(cfg: Any, key: str = _KEY) -> int:
         """The number of feature levels of ``cfg.backbone``; unknown names and bad levels are RecipeErrors."""
-        import timm
+        timm = import_timm()
 
         if not timm.is_model(cfg.backbone):
             stem = cfg.backbone.split(".")[0][:5]
@@ -165,7 +165,7 @@ class PerceptualLoss(ConstraintLoss):
         return found
 
     def _build(self, cfg: Any) -> nn.Module:
-        import timm
+        timm = import_timm()
 
         self._check_backbone(cfg)
         path = self._weights_file(cfg)

@@ -31,8 +31,19 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["PACKAGED", "PackagedWeights", "find_pretrained_weights", "packaged_weights", "pretrained_state_dict",
-           "quiet_partial_load"]
+from ..hardware import skip_unusable_triton
+
+__all__ = ["PACKAGED", "PackagedWeights", "find_pretrained_weights", "import_timm", "packaged_weights",
+           "pretrained_state_dict", "quiet_partial_load"]
+
+
+def import_timm():
+    """``timm``, imported with triton kept out where no GPU is visible
+    (:func:`~domadapt.hardware.skip_unusable_triton`): timm imports torchvision, which imports ``torch._dynamo``,
+    which imports triton wherever it is installed (about 75 MB resident for a compiler that only runs on a GPU)."""
+    skip_unusable_triton()
+    import timm
+    return timm
 
 
 @dataclass(frozen=True)
@@ -89,7 +100,7 @@ def find_pretrained_weights(backbone: str) -> tuple[Path | None, list[str]]:
     Returns:
         the file or ``None``, and the places looked in (for messages).
     """
-    import timm
+    timm = import_timm()
 
     looked: list[str] = []
     try:
@@ -130,7 +141,7 @@ def pretrained_state_dict(backbone: str, path: str | Path) -> dict[str, torch.Te
         OSError, RuntimeError, ValueError: an unreadable file, or one in a known foreign layout that does not fit
         ``backbone``.
     """
-    import timm
+    timm = import_timm()
 
     state = timm.models.load_state_dict(str(path), use_ema=False, weights_only=True)
     if "_conv_stem.weight" in state and "_blocks.0._depthwise_conv.weight" in state:
@@ -145,7 +156,7 @@ def _from_efficientnet_pytorch(state: dict[str, torch.Tensor], backbone: str) ->
     inverted residual (expand, depthwise, project: timm's ``conv_pw``, ``conv_dw``, ``conv_pwl``), one without it a
     depthwise-separable block (``conv_dw``, ``conv_pw``). Squeeze-excitation (EfficientNet-B*) maps to ``se``.
     """
-    import timm
+    timm = import_timm()
 
     with torch.device("meta"):
         model = timm.create_model(backbone, pretrained=False)
