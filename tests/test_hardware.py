@@ -142,6 +142,7 @@ def bf16_cpu(monkeypatch, fresh_probes):
 
 def test_onednn_isa_limit_removes_the_flags_above_it(monkeypatch, bf16_cpu):
     assert cpu_info().kind == "AVX-512 BF16" and not cpu_info().limit and native_bf16()
+    assert P.describe_device(CPU) == "cpu (Test EPYC, AVX-512 BF16)"
     monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "avx2")
     hardware.cpu_info.cache_clear()
     hardware.native_bf16.cache_clear()
@@ -153,6 +154,7 @@ def test_onednn_isa_limit_removes_the_flags_above_it(monkeypatch, bf16_cpu):
                                       "from using it")
     assert resolve_precision("auto", CPU).name == "fp32"
     assert "(ONEDNN_MAX_CPU_ISA=AVX2: avx512f, avx512_bf16 not used)" in cpu_summary()
+    assert P.describe_device(CPU) == "cpu (Test EPYC, AVX2, ONEDNN_MAX_CPU_ISA=AVX2)"
 
 
 @pytest.mark.parametrize("var,value,kind", [("DNNL_MAX_CPU_ISA", "AVX512_CORE", "AVX-512"),

@@ -44,9 +44,11 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
 
 def describe_device(device: torch.device) -> str:
     """``cpu (AMD EPYC, AVX2)`` or ``cuda:0 (NVIDIA H100 80GB HBM3)``: the device and what it is, for the line a
-    run logs before it computes."""
+    run logs before it computes; where oneDNN is limited, the limit too: ``cpu (AMD EPYC, AVX2,
+    ONEDNN_MAX_CPU_ISA=AVX2)``."""
     if device.type == "cpu":
-        return f"cpu ({cpu_info().model}, {cpu_info().kind})"
+        info = cpu_info()
+        return f"cpu ({info.model}, {info.kind}" + (f", {info.limit})" if info.limit else ")")
     if device.type == "cuda":
         return f"{device} ({torch.cuda.get_device_name(device)})"
     return str(device)
