@@ -66,8 +66,7 @@ def isa_limit() -> tuple[str, str] | None:
     case), or None where neither is set or the level limits none of :data:`RELEVANT_FLAGS`.
 
     Raises :class:`~domadapt.errors.SettingError`, naming the variable and its value, for a level oneDNN does not
-    know, so that a misspelt level does not go unnoticed and a measurement run at a level other than the one asked
-    for."""
+    know: a misspelt level must not go unnoticed and leave a measurement at a level other than the one asked for."""
     for var in ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA"):
         value = os.environ.get(var, "").strip()
         if not value:
@@ -78,7 +77,7 @@ def isa_limit() -> tuple[str, str] | None:
         if level in ("DEFAULT", "ALL") or level.startswith(("AVX10_", "AVX512_CORE_AMX")):
             return None
         raise SettingError(f"{var}={value!r} is not an instruction set oneDNN knows: use one of "
-                         f"{', '.join(sorted(ISA_LIMITS))}, or DEFAULT")
+                           f"{', '.join(sorted(ISA_LIMITS))}, or DEFAULT")
     return None
 
 
