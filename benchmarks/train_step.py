@@ -267,36 +267,48 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     return out
 
 
+def _conv_call(name: str, shapes: list, args: list) -> dict | None:
+    """The input and weight shapes and the arguments of one profiled ``aten::convolution`` (forward) or
+    ``aten::convolution_backward`` call (``mask``: which gradients it computes; None for a forward call). None for
+    other ops or calls whose arguments were not recorded."""
+    try:
+        if name == "aten::convolution":
+            (x, w), (stride, padding, dilation, transposed, _, groups), mask = shapes[:2], args[3:9], None
+        elif name == "aten::convolution_backward":
+            (x, w), (stride, padding, dilation, transposed, _, groups, mask) = shapes[1:3], args[4:11]
+        else:
+            return None
+    except (TypeError, ValueError, IndexError):
+        return None
+    return {"x": list(x), "w": list(w), "stride": list(stride), "padding": padding, "dilation": dilation,
+            "transposed": bool(transposed), "groups": groups, "mask": mask}
+
+
 def conv_flops(name: str, shapes: list, args: list) -> tuple[str, float] | None:
     """(direction, FLOPs) of one profiled ``aten::convolution`` (forward) or ``aten::convolution_backward`` call
     from its recorded input shapes and arguments; direction is ``fwd``, ``grad input``, ``grad weight`` or
     ``grad input+weight``. None for other ops or calls whose arguments were not recorded."""
+    call = _conv_call(name, shapes, args)
+    if call is None:
+        return None
+    x, w, mask = call["x"], call["w"], call["mask"]
     try:
-        if name == "aten::convolution":
-            x, w = shapes[0], shapes[1]
-            stride, padding, dilation, transposed, out_pad, groups = args[3:9]
-            mask = None
-        elif name == "aten::convolution_backward":
-            x, w = shapes[1], shapes[2]
-            stride, padding, dilation, transposed, out_pad, groups, mask = args[4:11]
-        else:
-            return None
         n, c_in, *spatial = x
         k = 1
         for d in w[2:]:
             k *= d
-        if transposed:  # every input pixel meets the whole kernel: 2 * N * Cin * H * W * Cout/g * kh * kw
+        if call["transposed"]:  # every input pixel meets the whole kernel: 2 * N * Cin * H * W * Cout/g * kh * kw
             per = 2 * n * c_in
             for d in spatial:
                 per *= d
             flops = per * w[1] * k
         else:
             out = [(size + 2 * p - dil * (kd - 1) - 1) // st + 1
-                   for size, p, dil, kd, st in zip(spatial, padding, dilation, w[2:], stride)]
+                   for size, p, dil, kd, st in zip(spatial, call["padding"], call["dilation"], w[2:], call["stride"])]
             per = 2 * n * w[0]
             for d in out:
                 per *= d
-            flops = per * (c_in // groups) * k
+            flops = per * (c_in // call["groups"]) * k
     except (TypeError, ValueError, IndexError):
         return None
     if mask is None:
@@ -311,20 +323,16 @@ def conv_table(events) -> list[dict]:
     """The step's convolutions grouped by direction and shape: calls, inclusive ms, GFLOP and GFLOP/s each."""
     groups: dict[tuple, dict] = {}
     for e in events:
-        if e.name not in ("aten::convolution", "aten::convolution_backward"):
-            continue
-        found = conv_flops(e.name, e.input_shapes, list(getattr(e, "concrete_inputs", []) or []))
+        args = list(getattr(e, "concrete_inputs", []) or [])
+        found = conv_flops(e.name, e.input_shapes, args)
         if found is None:
             continue
         direction, flops = found
-        shapes = e.input_shapes
-        x, w = (shapes[0], shapes[1]) if e.name == "aten::convolution" else (shapes[1], shapes[2])
-        args = list(e.concrete_inputs)
-        stride, transposed = (args[3], args[6]) if e.name == "aten::convolution" else (args[4], args[7])
-        key = (direction, tuple(x), tuple(w), tuple(stride), bool(transposed))
-        g = groups.setdefault(key, {"direction": direction, "input": list(x), "weight": list(w),
-                                    "stride": list(stride), "transposed": bool(transposed), "calls": 0, "ms": 0.0,
-                                    "gflop": 0.0})
+        call = _conv_call(e.name, e.input_shapes, args)
+        key = (direction, tuple(call["x"]), tuple(call["w"]), tuple(call["stride"]), call["transposed"])
+        g = groups.setdefault(key, {"direction": direction, "input": call["x"], "weight": call["w"],
+                                    "stride": call["stride"], "transposed": call["transposed"], "calls": 0,
+                                    "ms": 0.0, "gflop": 0.0})
         g["calls"] += 1
         g["ms"] += e.cpu_time_total / 1e3
         g["gflop"] += flops / 1e9

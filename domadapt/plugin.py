@@ -35,7 +35,7 @@ from .losses.base import ConstraintLoss
 from .methods.base import (MODEL_RANGE, NONNEGATIVE, UNBOUNDED, Context, Method, TranslationContext, VisualRow,
                            check_domain, input_labels)
 from .nets import InvariantModel, NLayerDiscriminator, ResnetGenerator, init_weights
-from .nets.pretrained import find_pretrained_weights, import_timm, pretrained_state_dict, quiet_partial_load
+from .nets.pretrained import find_pretrained_weights, pretrained_state_dict, quiet_partial_load
 from .optim import make_adam
 from .registry import PluginGroup, create, temporary
 from .tasks import (NATIVE, PROTOCOL_TITLES, Batches, ReportFigure, ReportSection, Task, TaskEnv, TaskMemory,
@@ -58,7 +58,7 @@ __all__ = [
     "HeadSpec", "HeadBatch", "OptimizerGroup", "split_head", "train_adapted_head", "AdaptationLoop",
     "resolve_adaptations", "check_adaptation_protocols", "HEAD_ADAPTATION_PROTOCOLS", "probe_shape", "adaptation_row",
     "GradientReverse", "grad_reverse",
-    "find_pretrained_weights", "pretrained_state_dict", "quiet_partial_load", "import_timm",
+    "find_pretrained_weights", "pretrained_state_dict", "quiet_partial_load",
     # what this machine offers the fast paths
     "Capability", "cpu_info", "cpu_summary", "native_bf16", "fused_conv", "fused_conv_op", "skip_unusable_triton",
     # plugins of other plugins (a task's descriptors), building and testing

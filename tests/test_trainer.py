@@ -421,6 +421,16 @@ def test_cyclegan_baseline_trains_and_translates(tmp_path):
 
 
 
+def _skip_unless_triton_is_there_to_keep_out():
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is visible: triton is wanted here")
+    import importlib.metadata
+    try:  # installed with the CUDA wheels; without it there is nothing to keep out
+        importlib.metadata.distribution("triton")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("triton is not installed")
+
+
 _TRITON_PROBE = """
 import sys, torch
 from domadapt.train.precision import skip_unusable_triton
@@ -433,13 +443,7 @@ print(kept_out, has_triton_package(), sys.modules.get("triton") is not None)
 
 @pytest.mark.parametrize("keep", ["", "1"])
 def test_triton_is_kept_out_of_a_process_without_a_gpu_unless_asked(keep):
-    if torch.cuda.is_available():
-        pytest.skip("a GPU is visible: triton is wanted here")
-    import importlib.metadata
-    try:  # installed with the CUDA wheels; without it there is nothing to keep out
-        importlib.metadata.distribution("triton")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("triton is not installed")
+    _skip_unless_triton_is_there_to_keep_out()
     env = {**os.environ, "DOMADAPT_KEEP_TRITON": keep}
     out = subprocess.run([sys.executable, "-c", _TRITON_PROBE], capture_output=True, text=True, env=env,
                          check=True).stdout.split()
@@ -462,13 +466,7 @@ print("torchvision" in sys.modules, "torch._dynamo" in sys.modules, sys.modules.
 def test_a_whole_fit_keeps_triton_out_although_its_data_pipeline_imports_torchvision():
     """torchvision imports torch._dynamo, which imports triton: the data pipeline's import of torchvision came
     before the trainer's own call, so every fit without a GPU had triton loaded (about 75 MB resident)."""
-    if torch.cuda.is_available():
-        pytest.skip("a GPU is visible: triton is wanted here")
-    import importlib.metadata
-    try:
-        importlib.metadata.distribution("triton")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("triton is not installed")
+    _skip_unless_triton_is_there_to_keep_out()
     env = {k: v for k, v in os.environ.items() if k != "DOMADAPT_KEEP_TRITON"}
     out = subprocess.run([sys.executable, "-c", _FIT_TRITON_PROBE], capture_output=True, text=True, env=env,
                          check=True).stdout.split()

@@ -212,10 +212,11 @@ def _without_autocast_cache(fn: Callable[..., torch.Tensor]) -> Callable[..., to
     return run
 
 
-def _checkpoint_takes(name: str) -> bool:
-    """Whether this PyTorch's ``torch.utils.checkpoint.checkpoint`` has the keyword argument ``name`` (anything
-    it does not name goes on to the checkpointed function, which would fail on it)."""
-    fn = torch.utils.checkpoint.checkpoint
+@functools.lru_cache(maxsize=8)
+def _takes_keyword(fn: Callable, name: str) -> bool:
+    """Whether ``fn`` (this PyTorch's ``torch.utils.checkpoint.checkpoint``) has the keyword argument ``name``:
+    anything it does not name goes on to the checkpointed function, which would fail on it. Read once per
+    function, not on every block's call."""
     try:
         return name in inspect.signature(fn).parameters
     except (TypeError, ValueError):
@@ -234,7 +235,8 @@ def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: to
             # respect_saved_tensors_hooks (PyTorch 2.14 on): what it keeps goes through saved-tensor hooks like any
             # saved tensor, so the trainer's memory estimate counts it; older versions have no such argument (and
             # hand what they do not name to the function)
-            extra = {"respect_saved_tensors_hooks": True} if _checkpoint_takes("respect_saved_tensors_hooks") else {}
+            takes = _takes_keyword(torch.utils.checkpoint.checkpoint, "respect_saved_tensors_hooks")
+            extra = {"respect_saved_tensors_hooks": True} if takes else {}
             return torch.utils.checkpoint.checkpoint(_without_autocast_cache(fn), *args, use_reentrant=False,
                                                      context_fn=context, **extra)
         return torch.utils.checkpoint.checkpoint(fn, *args, use_reentrant=False)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from domadapt.plugin import DataError, DomainDataset, TensorImages, bounded, check_split, skip_unusable_triton
+from domadapt.plugin import DataError, DomainDataset, TensorImages, bounded, check_split
 
 __all__ = ["MNISTDataset", "USPSDataset", "MlxtendMNISTDataset", "OptdigitsDataset", "split_indices"]
 
@@ -106,7 +106,6 @@ class MNISTDataset(DomainDataset):
     num_classes = 10
 
     def load(self, split: str) -> TensorImages:
-        skip_unusable_triton()  # torchvision imports torch._dynamo, and with it triton
         import torchvision
 
         _check_load(split, "mnist", self.config.limit)
@@ -174,7 +173,6 @@ class USPSDataset(DomainDataset):
     num_classes = 10
 
     def load(self, split: str) -> TensorImages:
-        skip_unusable_triton()  # torchvision imports torch._dynamo, and with it triton
         import torchvision
 
         _check_load(split, "usps", self.config.limit)

@@ -39,7 +39,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from domadapt.plugin import (DataError, HeadTraining, RecipeError, bounded, find_pretrained_weights, import_timm,
+from domadapt.plugin import (DataError, HeadTraining, RecipeError, bounded, find_pretrained_weights,
                              pretrained_state_dict, quiet_partial_load, skip_unusable_triton)
 
 from .base import Descriptor, DescriptorEnv, ImageStream, l2_normalise
@@ -164,7 +164,7 @@ class NetVLADDescriptor(Descriptor):
         another architecture would load nothing and say nothing; loading it strictly into the complete model
         first makes a mismatch an error, and applies timm's conversions of older checkpoint layouts.
         """
-        timm = import_timm()
+        import timm
 
         try:
             state = pretrained_state_dict(self.config.backbone, path)
@@ -179,7 +179,7 @@ class NetVLADDescriptor(Descriptor):
 
     def build(self, env: DescriptorEnv) -> None:
         """Create the trunk (seeded by ``env.seed``) and an uninitialised layer; log which weights were used."""
-        timm = import_timm()
+        import timm
 
         cfg = self.config
         if not timm.is_model(cfg.backbone):
