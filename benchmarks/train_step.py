@@ -157,7 +157,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
         data={"source": {**shapes, "domain": "A"}, "target": {**shapes, "domain": "B"}, "image_size": s,
               "channels": c, "flip": False},
         train={"batch_size": b, "device": args.device, "precision": "auto" if fast else "fp32",
-               "channels_last": "auto" if fast else False})
+               "channels_last": "auto" if fast else False,
+               "convolution": cfg.get("convolution", "direct") if fast else "direct"})
     recipe = parse_recipe(data, origin="benchmarks/train_step.py")
     precision = resolve_precision(recipe.train.precision, device)
     method = build_method(recipe).to(device)
@@ -235,6 +236,9 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     wall = time.perf_counter() - t_all
     out = {"size": cfg["spec"], "nets": cfg["nets"], "mode": mode, "precision": precision.name,
            "layout": "channels_last" if fmt == torch.channels_last else "contiguous", "steps": n_steps, "batch": b,
+           # what the 3x3 stride-1 convolutions computed by: Winograd only in fp32 on the CPU (else direct)
+           "convolution": recipe.train.convolution if precision.name == "fp32" and device.type == "cpu" else "direct",
+           "convolution_asked": recipe.train.convolution,
            "median_s": statistics.median(times), "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
            "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}  # KiB on Linux
     out["growth_rss_kib"] = out["peak_rss_kib"] - base_rss
@@ -420,6 +424,13 @@ def short(spec: str) -> str:
     return ":".join(spec.split(":")[:3]) + (f" ({name} nets)" if nets else " (full nets)")
 
 
+def label(r: dict) -> str:
+    """A result's mode, with the convolution algorithm where it is not the direct one."""
+    asked = r.get("convolution_asked", r.get("cfg", {}).get("convolution", "direct"))
+    ran = r.get("convolution", asked)
+    return r["mode"] + ("" if asked == "direct" else f" ({asked})" if ran == asked else f" ({asked} asked: {ran})")
+
+
 def peak_bytes(r: dict) -> float:
     return r.get("cuda_peak_bytes", r["peak_rss_kib"] * 1024)
 
@@ -441,7 +452,7 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         growth = f"{r.get('cuda_growth_bytes', r['growth_rss_kib'] * 1024) / 1e9:.2f} GB{star}"
         peak = f"{peak_bytes(r) / 1e9:.2f} GB{star}"
         layout = r["layout"] + (" (auto)" if "layout_measured_s" in r else "")
-        rows.append([short(r["size"]), r["mode"], f"{r['precision']} / {layout}", f"{r['pairs_per_s']:.3f}",
+        rows.append([short(r["size"]), label(r), f"{r['precision']} / {layout}", f"{r['pairs_per_s']:.3f}",
                      f"{r['median_s']:.3f}", f"{r['mean_s']:.3f}", f"{r['gflop_per_step']:.1f}",
                      f"{r['gflop_per_s']:.1f}", growth, peak])
     rows.append(["128:3:1", "QUOTED ref: released MDII", "fp32 (not measured here)", f"{REFERENCE['pairs_per_s']}",
@@ -449,7 +460,7 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
                  f"{REFERENCE['gflop_per_step'] / REFERENCE['s_per_step']:.0f}", "", f"{REFERENCE['peak_gb']} GB"])
     rows.append(["128:3:1", "QUOTED target: fast", "(not measured here)", f">= {TARGET['pairs_per_s']:.2f}", "", "",
                  "", "", "", f"< {TARGET['peak_gb']} GB"])
-    by = {(r["size"], r["mode"]): r for r in results if "error" not in r}
+    by = {(r["size"], label(r)): r for r in results if "error" not in r}
     conv_line = "; ".join(f"{k}: {v['tflop_per_s']:.2f} TFLOP/s at the median {v['median_s'] * 1e3:.1f} ms, best "
                           f"{v['best_tflop_per_s']:.2f} ({v['gflop']:.2f} GFLOP)" for k, v in conv.items())
     if Table:
@@ -539,6 +550,10 @@ def main(argv=None):
                     help="run every process with oneDNN, PyTorch's kernels and MKL limited to this instruction set "
                          "(avx2: as on an AVX2-only CPU, where `auto` is fp32; avx512: AVX-512 without bf16); an "
                          "emulation on a newer x86 CPU, not that CPU")
+    ap.add_argument("--convolution", nargs="+", default=["direct"], choices=["direct", "winograd"],
+                    help="train.convolution of the fast modes: how their 3x3 stride-1 convolutions compute in fp32 "
+                         "on the CPU (winograd: F(4x4, 3x3), domadapt.nets.winograd); each fast mode runs with each "
+                         "one given; released stays direct")
     ap.add_argument("--json", default=None, help="write every number to this file")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -555,6 +570,7 @@ def main(argv=None):
               "native bf16": cpu_has_native_bf16(), "device": args.device,
               "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else "none",
               "isa limit": " ".join(f"{k}={v}" for k, v in ISA_ENV[args.isa].items()) if args.isa else "none",
+              "convolution (fast modes)": " ".join(args.convolution),
               "load avg before": round(os.getloadavg()[0], 2)}
     print(" | ".join(f"{k}: {v}" for k, v in header.items()), flush=True)
     conv = spawn(args, {"kind": "conv"})
@@ -570,16 +586,18 @@ def main(argv=None):
     results = []
     for cfg in args.sizes:
         for mode in args.modes:
-            t0 = time.perf_counter()
-            results.append(spawn(args, {"kind": "step", "cfg": cfg, "mode": mode}))
-            print(f"  ran {cfg['spec']} {mode} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+            for algorithm in args.convolution if mode.startswith("fast") else ["direct"]:
+                t0 = time.perf_counter()
+                results.append(spawn(args, {"kind": "step", "cfg": {**cfg, "convolution": algorithm}, "mode": mode}))
+                print(f"  ran {cfg['spec']} {mode} ({algorithm}) in {time.perf_counter() - t0:.0f} s",
+                      file=sys.stderr, flush=True)
     header["load avg after"] = round(os.getloadavg()[0], 2)  # timings assume an otherwise idle machine
     print(f"load average (1 min) after the run: {header['load avg after']}")
     report(header, conv if "error" not in conv else {}, results)
     if released and "error" not in released:
         for r in results:
             if "error" not in r and r["size"] == "128:3:1":
-                print(f"[128:3:1] {r['mode']} vs the released MDII code (measured in this run): "
+                print(f"[128:3:1] {label(r)} vs the released MDII code (measured in this run): "
                       f"{r['pairs_per_s'] / released['pairs_per_s']:.2f}x pairs/s ({r['pairs_per_s']:.3f} against "
                       f"{released['pairs_per_s']:.3f}), peak RSS {peak_bytes(r) / 1e9:.2f} GB against "
                       f"{released['peak_rss_kib'] * 1024 / 1e9:.2f} GB, "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -88,3 +89,22 @@ def test_isa_avx2_runs_the_workers_as_on_an_avx2_only_cpu_and_profiles_the_convo
     assert convs and {c["direction"] for c in convs} >= {"fwd"}
     assert all(c["calls"] > 0 and c["gflop"] > 0 for c in convs)
     assert "the step's convolutions by time" in proc.stdout
+
+
+def test_each_fast_mode_runs_with_each_convolution_algorithm_and_winograd_computes_less(tmp_path):
+    out = tmp_path / "step.json"
+    size = "16:1:2:ngf=4,nef=4,ndf=4,n_blocks=1,invariant_blocks=1,n_layers_d=1"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "train_step.py"), "--sizes", size, "--modes",
+                           "released", "fast", "--steps", "1", "--warmup", "0", "--threads", "1", "--isa", "avx2",
+                           "--convolution", "direct", "winograd", "--json", str(out)],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "DOMADAPT_WINOGRAD_COMPILE": "0"})  # eager: no compile in a test
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    results = json.loads(out.read_text())["results"]
+    assert [(r["mode"], r["convolution"]) for r in results] == [
+        ("released", "direct"), ("fast", "direct"), ("fast", "winograd")]  # released stays direct
+    released, direct, wino = results
+    assert wino["precision"] == "fp32" and wino["convolution_asked"] == "winograd"
+    # the Winograd step's matrix products: fewer FLOPs than the direct convolutions they replace
+    assert wino["gflop_per_step"] < direct["gflop_per_step"]
+    assert "fast (winograd)" in proc.stdout

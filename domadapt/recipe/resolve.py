@@ -217,6 +217,10 @@ def parse_recipe(data: Any, origin: str | None = None, *, source: str | None = N
             spec.cls.check_train(train)
         except ValueError as exc:
             raise RecipeError(f"{_one_line(exc)} (loss {spec.name!r})", "train.batch_size", origin) from None
+    if train.convolution != "direct" and getattr(method.config, "checkpoint", None) == "convs":
+        raise RecipeError(f"method.checkpoint: convs keeps what direct convolutions compute, so it cannot go with "
+                          f"train.convolution: {train.convolution}; choose method.checkpoint: blocks or nets, or "
+                          f"train.convolution: direct", "train.convolution", origin)
     return Recipe(name=raw.name, seed=raw.seed, data=data_cfg, domains=domains, method=method,
                   losses=losses, train=train, task=task, origin=origin or "", augment=augment,
                   source_domain=source_domain, target_domain=target_domain)

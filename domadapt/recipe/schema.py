@@ -102,6 +102,11 @@ class TrainConfig:
         "layouts before the first step and train in the faster (which one is faster depends on the processor: "
         "on a 2-core AVX2-only AMD EPYC the fp32 MDI step at 128 x 128 takes 5.4 s contiguous against 7.1 s "
         "channels-last; bf16 on AMX is faster channels-last); the choice is kept in the run's checkpoints")})
+    convolution: Literal["direct", "winograd"] = field(default="direct", metadata={"doc": (
+        "how the nets' 3 x 3 stride-1 convolutions compute on the CPU in fp32: direct (oneDNN) or winograd "
+        "(Winograd's F(4 x 4, 3 x 3): a quarter of the multiplications, the tile transforms compiled by "
+        "torch.compile; results within about 1e-5 of the direct ones; see docs/hardware.md). Elsewhere (a GPU, "
+        "bf16 or fp16) they compute directly either way")})
     checkpoint_every: int = bounded(500, min=1)
     sample_every: int = bounded(500, min=0)
     log_every: int = bounded(25, min=1)

@@ -13,6 +13,7 @@ from torch import nn
 
 from ..data.transforms import size_hw
 from ..errors import TrainingError
+from ..nets.winograd import set_convolution
 from ..recipe import Recipe
 
 __all__ = ["build_method", "build_losses", "trainable_loss_parameters", "place_method", "GeneratorStep",
@@ -21,13 +22,15 @@ __all__ = ["build_method", "build_losses", "trainable_loss_parameters", "place_m
 
 def build_method(recipe: Recipe) -> nn.Module:
     """The recipe's method with freshly initialised nets (seeded by the recipe's seed), told the recipe's domain
-    names."""
+    names, its 3 x 3 convolutions computing by ``train.convolution``."""
     torch.manual_seed(recipe.seed)
     extra = {}
     if recipe.method.cls.takes_image_size:
         extra["image_size"] = size_hw(recipe.data.image_size)  # nets whose shapes depend on it (FDN's linear toy)
     method = recipe.method.build(channels=recipe.data.channels, **extra)
     method.set_domains(recipe.domain_names)
+    if recipe.train.convolution != "direct":
+        set_convolution(method, recipe.train.convolution)
     return method
 
 

@@ -1,0 +1,331 @@
+"""3 x 3 convolutions by Winograd's minimal filtering, F(4 x 4, 3 x 3), for fp32 training on CPUs.
+
+A stride-1 3 x 3 convolution computes each 4 x 4 block of its output from a 6 x 6 tile of its input. Winograd's
+algorithm (Lavin and Gray, "Fast Algorithms for Convolutional Neural Networks", CVPR 2016) transforms every input
+tile (``V = B^T d B``) and every filter (``U = G g G^T``) into 36 points, multiplies them point by point, summed
+over the input channels (36 matrix products, one per point), and transforms the products back
+(``Y = A^T M A``): 36 multiplications per output block and channel pair instead of 144, so the matrix products
+do a quarter of the direct convolution's arithmetic. The backward pass is the same algorithm run backwards: the
+gradient of the products goes through the same 36 matrix products, transposed, and the transforms' adjoints.
+
+Where it pays: on a CPU without native bf16 (fp32 training, as on an AVX2-only x86 CPU) the direct convolutions
+of the MDI step run close to the rate oneDNN reaches, so computing less is the way to go faster; the transforms
+are memory-bound element-wise work, fused into a few loops by ``torch.compile`` (its C++ backend), and the matrix
+products run in MKL. The interpolation points are 0, +-1, +-2 and infinity, the standard choice for F(4, 3); in
+fp32 the result differs from the direct convolution's by about 1e-5 of its largest value (the direct convolution
+in oneDNN differs from a float64 one by about 1e-6), as measured in ``tests/test_winograd.py``.
+
+:func:`set_convolution` switches every eligible ``nn.Conv2d`` of a net (3 x 3, stride 1, no dilation, one group,
+zero or no padding) to :class:`WinogradConv2d`, which has the same parameters and state dict and falls back to the
+direct convolution wherever this algorithm is not the fast one: on other devices (cuDNN chooses its own
+algorithms), under autocast or in another dtype than float32 (bf16 has too few digits for the transforms), and
+where gradients of gradients are needed (not supported here). ``DOMADAPT_WINOGRAD_COMPILE=0`` keeps the
+transforms eager (no compiler needed, slower).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import types
+import typing
+from fractions import Fraction
+from typing import Callable, Literal
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+__all__ = ["CONVOLUTIONS", "Convolution", "WinogradConv2d", "compiled_transforms", "set_convolution",
+           "winograd_conv2d"]
+
+log = logging.getLogger(__name__)
+
+Convolution = Literal["direct", "winograd"]
+CONVOLUTIONS: tuple[str, ...] = typing.get_args(Convolution)
+
+_F = Fraction
+# F(4 x 4, 3 x 3) with the points 0, 1, -1, 2, -2 and infinity (Lavin and Gray, 2016).
+_BT = ((4, 0, -5, 0, 1, 0), (0, -4, -4, 1, 1, 0), (0, 4, -4, -1, 1, 0),
+       (0, -2, -1, 2, 1, 0), (0, 2, -1, -2, 1, 0), (0, 4, 0, -5, 0, 1))
+_G = ((_F(1, 4), 0, 0), (_F(-1, 6), _F(-1, 6), _F(-1, 6)), (_F(-1, 6), _F(1, 6), _F(-1, 6)),
+      (_F(1, 24), _F(1, 12), _F(1, 6)), (_F(1, 24), _F(-1, 12), _F(1, 6)), (0, 0, 1))
+_AT = ((1, 1, 1, 1, 1, 0), (0, 1, -1, 2, -2, 0), (0, 1, 1, 4, 4, 0), (0, 1, -1, 8, -8, 1))
+TILE, OUT = 6, 4  # input tile and output block sizes
+
+
+def _transpose(m):
+    return tuple(zip(*m))
+
+
+def _combine(matrix, xs: list[torch.Tensor]) -> list[torch.Tensor]:
+    """``matrix @ xs`` for a small constant matrix and a list of tensors, as sums of its non-zero terms."""
+    out = []
+    for row in matrix:
+        acc = None
+        for c, x in zip(row, xs):
+            if c == 0:
+                continue
+            term = x if c == 1 else -x if c == -1 else x * float(c)
+            acc = term if acc is None else acc + term
+        out.append(acc)
+    return out
+
+
+def _both_axes(matrix, grid: list[list[torch.Tensor]]) -> list[torch.Tensor]:
+    """``matrix @ grid @ matrix^T`` for a grid of tensors (``grid[i][j]``), flattened row by row."""
+    cols = [_combine(matrix, [grid[i][j] for i in range(len(grid))]) for j in range(len(grid[0]))]
+    return [t for a in range(len(matrix)) for t in _combine(matrix, [cols[j][a] for j in range(len(cols))])]
+
+
+def _memory_format(channels_last: bool) -> torch.memory_format:
+    return torch.channels_last if channels_last else torch.contiguous_format
+
+
+def input_transform(x: torch.Tensor) -> torch.Tensor:
+    """``B^T d B`` of every 6 x 6 tile (stride 4) of ``x (N, C, 4 th + 2, 4 tw + 2)``: ``(36, N th tw, C)``."""
+    n, c, hp, wp = x.shape
+    th, tw = (hp - 2) // OUT, (wp - 2) // OUT
+    xv = x.permute(0, 2, 3, 1)
+    d = [[xv[:, i:i + OUT * th:OUT, j:j + OUT * tw:OUT] for j in range(TILE)] for i in range(TILE)]
+    return torch.stack(_both_axes(_BT, d)).reshape(TILE * TILE, n * th * tw, c)
+
+
+def input_transform_adjoint(dv: torch.Tensor, n: int, c: int, th: int, tw: int,
+                            channels_last: bool) -> torch.Tensor:
+    """The adjoint of :func:`input_transform`: ``B dV B^T`` per tile, the overlapping tiles summed, as
+    ``(N, C, 4 th + 2, 4 tw + 2)`` in the given memory format."""
+    g = dv.view(TILE, TILE, n, th, tw, c)
+    dt = _both_axes(_transpose(_BT), [[g[a, b] for b in range(TILE)] for a in range(TILE)])
+
+    def placed(i: int, j: int) -> torch.Tensor:  # tile (t, u)'s element (i, j) on the (th + 1, tw + 1) grid
+        row, col = (0, 1) if i < OUT else (1, 0), (0, 1) if j < OUT else (1, 0)
+        return F.pad(dt[i * TILE + j], (0, 0, *col, *row))
+
+    sums = []
+    for r in range(OUT):  # element (r, s) of each 4 x 4 block: from its own tile and the ones above and left
+        for s in range(OUT):
+            acc = placed(r, s)
+            if r < TILE - OUT:
+                acc = acc + placed(r + OUT, s)
+            if s < TILE - OUT:
+                acc = acc + placed(r, s + OUT)
+            if r < TILE - OUT and s < TILE - OUT:
+                acc = acc + placed(r + OUT, s + OUT)
+            sums.append(acc)
+    y = torch.stack(sums).view(OUT, OUT, n, th + 1, tw + 1, c).permute(2, 3, 0, 4, 1, 5)
+    y = y.reshape(n, OUT * (th + 1), OUT * (tw + 1), c)[:, :OUT * th + 2, :OUT * tw + 2].permute(0, 3, 1, 2)
+    return y.contiguous(memory_format=_memory_format(channels_last))
+
+
+def output_transform(m: torch.Tensor, bias: torch.Tensor | None, n: int, th: int, tw: int,
+                     channels_last: bool) -> torch.Tensor:
+    """``A^T M A`` of the products ``m (36, N th tw, K)``, plus ``bias``: the output ``(N, K, 4 th, 4 tw)``."""
+    k = m.shape[-1]
+    g = m.view(TILE, TILE, n, th, tw, k)
+    y = torch.stack(_both_axes(_AT, [[g[a, b] for b in range(TILE)] for a in range(TILE)]))
+    y = y.view(OUT, OUT, n, th, tw, k).permute(2, 3, 0, 4, 1, 5).reshape(n, OUT * th, OUT * tw, k)
+    if bias is not None:
+        y = y + bias
+    return y.permute(0, 3, 1, 2).contiguous(memory_format=_memory_format(channels_last))
+
+
+def output_transform_adjoint(dy: torch.Tensor) -> torch.Tensor:
+    """The adjoint of :func:`output_transform`: ``A dY A^T`` of every 4 x 4 block, ``(36, N th tw, K)``."""
+    n, k, h, w = dy.shape
+    dv = dy.permute(0, 2, 3, 1)
+    d = [[dv[:, r::OUT, s::OUT] for s in range(OUT)] for r in range(OUT)]
+    return torch.stack(_both_axes(_transpose(_AT), d)).reshape(TILE * TILE, n * (h // OUT) * (w // OUT), k)
+
+
+@functools.lru_cache(maxsize=None)
+def _filter_matrix(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``G (x) G``, (36, 9): the filter transform of a flattened 3 x 3 filter."""
+    g = torch.tensor([[float(v) for v in row] for row in _G], dtype=torch.float64)
+    return torch.kron(g, g).to(dtype=dtype, device=device)
+
+
+def filter_transform(w: torch.Tensor) -> torch.Tensor:
+    """``G g G^T`` of every filter of ``w (K, C, 3, 3)``: ``(36, C, K)`` (a transposed view of (36, K, C))."""
+    k, c = w.shape[:2]
+    flat = w.reshape(k * c, 9)
+    return (_filter_matrix(w.dtype, w.device) @ flat.t()).view(TILE * TILE, k, c).transpose(1, 2)
+
+
+def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """The adjoint of :func:`filter_transform`: the gradient ``(K, C, 3, 3)`` of the filters from ``du (36, K,
+    C)``, in the memory format of ``like``."""
+    k, c = du.shape[1:]
+    dw = (du.reshape(TILE * TILE, k * c).t() @ _filter_matrix(du.dtype, du.device)).view(k, c, 3, 3)
+    cl = like.is_contiguous(memory_format=torch.channels_last) and not like.is_contiguous()
+    return dw.contiguous(memory_format=_memory_format(cl))
+
+
+def _signature(args) -> tuple:
+    return tuple((tuple(a.shape), a.stride(), a.dtype, a.device) if isinstance(a, torch.Tensor) else a
+                 for a in args)
+
+
+class _Transforms:
+    """The four tile transforms, compiled by ``torch.compile`` on first use (one compiled kernel set per input
+    shape), or eager where compiling fails (no C++ compiler, for example): same arithmetic, slower.
+
+    The matrix products' results (the products of the forward pass, the tile gradients of the backward pass:
+    each 2.25 times an activation's size) go into two workspaces per shape, kept from call to call; the
+    transforms' results are new tensors (see docs/hardware.md for the step's peak memory).
+    """
+
+    names = ("input_transform", "input_transform_adjoint", "output_transform", "output_transform_adjoint")
+
+    def __init__(self):
+        self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
+        self.failure: str | None = None
+        self._compiled: dict[tuple, Callable] = {}
+        self._eager = {name: globals()[name] for name in self.names}
+        self._workspaces: dict[tuple, torch.Tensor] = {}
+
+    def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
+        """Workspace ``slot`` (0 or 1) of ``shape``, in ``like``'s dtype and device; one per slot and shape."""
+        key = (slot, shape, like.dtype, like.device)
+        buf = self._workspaces.get(key)
+        if buf is None:
+            buf = self._workspaces[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+        return buf
+
+    def __call__(self, name: str, *args):
+        eager = self._eager[name]
+        if not self.compile:
+            return eager(*args)
+        key = (name, _signature(args))
+        fn = self._compiled.get(key)
+        if fn is None:  # a function of its own per shape: compiled once, never recompiled (nor over dynamo's limit)
+            code = eager.__code__.replace()
+            fn = self._compiled[key] = torch.compile(types.FunctionType(code, eager.__globals__, eager.__name__),
+                                                     dynamic=False, fullgraph=True)
+        try:
+            return fn(*args)
+        except Exception as err:  # noqa: BLE001 - any compiler failure: the eager transforms compute the same
+            self.compile, self.failure = False, f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+            log.warning("winograd convolution: torch.compile failed (%s); its tile transforms run eagerly (slower)",
+                        self.failure)
+            return eager(*args)
+
+
+_TRANSFORMS = _Transforms()
+
+
+def compiled_transforms(enabled: bool | None = None) -> bool:
+    """Whether the tile transforms are compiled (``True`` until compiling fails once); ``enabled`` sets it."""
+    if enabled is not None:
+        _TRANSFORMS.compile = bool(enabled)
+    return _TRANSFORMS.compile
+
+
+def _is_channels_last(x: torch.Tensor) -> bool:
+    return x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+
+
+class _WinogradFunction(torch.autograd.Function):
+    """The valid (unpadded) 3 x 3 convolution of ``x (N, C, 4 th + 2, 4 tw + 2)``; saves only ``x`` and ``w``:
+    the backward pass transforms them again rather than keeping the 2.25x larger tiles."""
+
+    @staticmethod
+    def forward(ctx, x, w, b):
+        n, c, hp, wp = x.shape
+        th, tw = (hp - 2) // OUT, (wp - 2) // OUT
+        k, tiles, cl = w.shape[0], n * th * tw, _is_channels_last(x)
+        v = _TRANSFORMS("input_transform", x)
+        m = torch.bmm(v, filter_transform(w), out=_TRANSFORMS.workspace(0, (TILE * TILE, tiles, k), x))
+        del v
+        ctx.save_for_backward(x, w)
+        ctx.shape = (n, c, th, tw, cl)
+        ctx.has_bias = b is not None
+        return _TRANSFORMS("output_transform", m, b, n, th, tw, cl)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, dy):
+        x, w = ctx.saved_tensors
+        n, c, th, tw, cl = ctx.shape
+        tiles = n * th * tw
+        dy = dy.contiguous(memory_format=_memory_format(cl))
+        dm = _TRANSFORMS("output_transform_adjoint", dy)
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            dv = torch.bmm(dm, filter_transform(w).transpose(1, 2),
+                           out=_TRANSFORMS.workspace(1, (TILE * TILE, tiles, c), x))
+            dx = _TRANSFORMS("input_transform_adjoint", dv, n, c, th, tw, cl)
+        if ctx.needs_input_grad[1]:  # the tiles of x again
+            v = _TRANSFORMS("input_transform", x)
+            dw = filter_transform_adjoint(torch.bmm(dm.transpose(1, 2), v), w)  # (36, K, C)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            db = dy.sum((0, 2, 3))
+        return dx, dw, db
+
+
+def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None,
+                    padding: int | tuple[int, int] = 0) -> torch.Tensor:
+    """``F.conv2d(x, weight, bias, padding=padding)`` for 3 x 3 filters by Winograd's F(4 x 4, 3 x 3): any
+    height and width (the input is zero-padded on the bottom and right to whole 4 x 4 output blocks, and the
+    output cropped), zero padding of any size, float tensors of one dtype.
+
+    Raises:
+        ValueError: on a filter that is not 3 x 3, or channel counts that do not match.
+    """
+    if weight.dim() != 4 or tuple(weight.shape[2:]) != (3, 3):
+        raise ValueError(f"winograd_conv2d takes 3 x 3 filters, got weight of shape {tuple(weight.shape)}")
+    if x.dim() != 4 or x.shape[1] != weight.shape[1]:
+        raise ValueError(f"winograd_conv2d: input of shape {tuple(x.shape)} does not match filters of shape "
+                         f"{tuple(weight.shape)} (N, C, H, W with C = {weight.shape[1]})")
+    ph, pw = (padding, padding) if isinstance(padding, int) else padding
+    h, w = x.shape[2] + 2 * ph - 2, x.shape[3] + 2 * pw - 2
+    if h < 1 or w < 1:
+        raise ValueError(f"winograd_conv2d: input of shape {tuple(x.shape)} with padding {(ph, pw)} is smaller "
+                         f"than the 3 x 3 filter")
+    extra_h, extra_w = -h % OUT, -w % OUT
+    fmt = _memory_format(_is_channels_last(x))
+    if ph or pw or extra_h or extra_w:
+        x = F.pad(x, (pw, pw + extra_w, ph, ph + extra_h)).contiguous(memory_format=fmt)
+    y = _WinogradFunction.apply(x, weight, bias)
+    return y[:, :, :h, :w].contiguous(memory_format=fmt) if extra_h or extra_w else y
+
+
+class WinogradConv2d(nn.Conv2d):
+    """An ``nn.Conv2d`` (3 x 3, stride 1, no dilation, one group, zero padding) that computes by
+    :func:`winograd_conv2d` where that is the fast algorithm, and directly elsewhere (see the module's docstring).
+    Its parameters and state dict are the ``nn.Conv2d``'s."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if (x.device.type != "cpu" or x.dtype != torch.float32 or self.weight.dtype != torch.float32
+                or torch.is_autocast_enabled("cpu") or x.dim() != 4):
+            return super().forward(x)
+        return winograd_conv2d(x, self.weight, self.bias, self.padding)
+
+
+def eligible(module: nn.Module) -> bool:
+    """Whether ``module`` is an ``nn.Conv2d`` (the class itself) that :class:`WinogradConv2d` computes."""
+    return (type(module) in (nn.Conv2d, WinogradConv2d) and module.kernel_size == (3, 3)
+            and module.stride == (1, 1) and module.dilation == (1, 1) and module.groups == 1
+            and module.padding_mode == "zeros" and not isinstance(module.padding, str))
+
+
+def set_convolution(net: nn.Module, algorithm: Convolution) -> int:
+    """Compute the eligible 3 x 3 convolutions of ``net`` by ``algorithm`` (``"direct"``: ``nn.Conv2d``;
+    ``"winograd"``: :class:`WinogradConv2d`); parameters, buffers and hooks stay as they are.
+
+    Returns:
+        How many convolutions were eligible.
+
+    Raises:
+        ValueError: on an unknown algorithm.
+    """
+    if algorithm not in CONVOLUTIONS:
+        raise ValueError(f"unknown convolution algorithm {algorithm!r}; choose one of {', '.join(CONVOLUTIONS)}")
+    cls = WinogradConv2d if algorithm == "winograd" else nn.Conv2d
+    count = 0
+    for module in net.modules():
+        if eligible(module):
+            module.__class__ = cls
+            count += 1
+    return count

@@ -1,0 +1,219 @@
+"""Winograd F(4x4, 3x3) convolutions: the same outputs and gradients as the direct convolution, in every layout
+and size; the fallbacks; the recipe switch (train.convolution)."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from domadapt.api import prepare_run_dir
+from domadapt.errors import RecipeError
+from domadapt.nets import InvariantModel, NLayerDiscriminator, ResnetGenerator
+from domadapt.nets import winograd
+from domadapt.nets.winograd import WinogradConv2d, compiled_transforms, set_convolution, winograd_conv2d
+from domadapt.recipe import parse_recipe
+from domadapt.testing import tiny_recipe_data
+from domadapt.train.trainer import Trainer, build_method
+
+
+@pytest.fixture
+def eager():
+    """The tile transforms uncompiled (the same arithmetic; compiling takes seconds per shape)."""
+    before = compiled_transforms()
+    compiled_transforms(False)
+    yield
+    compiled_transforms(before)
+
+
+def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a - b).detach().abs().max() / b.detach().abs().max())
+
+
+def _both(x, w, b, padding, dtype=torch.float32, channels_last=False):
+    """Output and gradients (x, w, b) of the direct and the Winograd convolution for one upstream gradient."""
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    x = x.to(dtype).contiguous(memory_format=fmt).requires_grad_()
+    w = w.to(dtype).contiguous(memory_format=fmt).requires_grad_()
+    b = None if b is None else b.to(dtype).requires_grad_()
+    inputs = (x, w) if b is None else (x, w, b)
+    y_direct = F.conv2d(x, w, b, padding=padding)
+    gy = torch.randn(y_direct.shape, dtype=dtype, generator=torch.Generator().manual_seed(1))
+    g_direct = torch.autograd.grad(y_direct, inputs, gy)
+    y_wino = winograd_conv2d(x, w, b, padding)
+    g_wino = torch.autograd.grad(y_wino, inputs, gy)
+    return (y_direct, *g_direct), (y_wino, *g_wino)
+
+
+CASES = [  # (N, C, K, H, W, padding, bias): whole 4x4 blocks, partial blocks, one channel, wide
+    (2, 5, 7, 10, 10, 0, True), (1, 3, 4, 9, 13, 1, False), (3, 1, 2, 6, 6, 0, True), (1, 6, 6, 7, 5, 2, True),
+    (2, 16, 8, 18, 18, 0, True),
+]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_float64_winograd_equals_the_direct_convolution_to_rounding(case, eager):
+    # In float64 the only difference is rounding: the transforms are exact for F(4x4, 3x3).
+    n, c, k, h, w, padding, bias = case
+    g = torch.Generator().manual_seed(0)
+    x, wt = torch.randn(n, c, h, w, generator=g), torch.randn(k, c, 3, 3, generator=g)
+    b = torch.randn(k, generator=g) if bias else None
+    direct, wino = _both(x, wt, b, padding, torch.float64)
+    for name, d, v in zip(("y", "dx", "dw", "db"), direct, wino):
+        assert d.shape == v.shape, name
+        assert _rel(v, d) < 1e-12, name
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("case", CASES[:3])
+def test_float32_winograd_is_within_1e5_of_the_direct_convolution_in_both_layouts(case, channels_last, eager):
+    n, c, k, h, w, padding, bias = case
+    g = torch.Generator().manual_seed(0)
+    x, wt = torch.randn(n, c, h, w, generator=g), torch.randn(k, c, 3, 3, generator=g) * 0.2
+    b = torch.randn(k, generator=g) if bias else None
+    direct, wino = _both(x, wt, b, padding, channels_last=channels_last)
+    for name, d, v in zip(("y", "dx", "dw", "db"), direct, wino):
+        assert _rel(v, d) < 2e-5, name
+    # the output and the input gradient come in the input's layout, the filter gradient in the filter's (with one
+    # input channel the two layouts are the same memory, and the output is contiguous)
+    fmt = torch.channels_last if channels_last and c > 1 else torch.contiguous_format
+    for t in wino[:3]:
+        assert t.is_contiguous(memory_format=fmt)
+
+
+def test_only_the_gradients_asked_for_are_computed(eager):
+    x = torch.randn(1, 2, 8, 8, requires_grad=True)
+    w = torch.randn(3, 2, 3, 3)  # a frozen filter: no filter gradient
+    (dx,) = torch.autograd.grad(winograd_conv2d(x, w, padding=1).sum(), (x,))
+    (ref,) = torch.autograd.grad(F.conv2d(x, w, padding=1).sum(), (x,))
+    assert _rel(dx, ref) < 2e-5
+
+
+def test_second_derivatives_are_refused_not_wrong(eager):
+    x = torch.randn(1, 2, 8, 8, requires_grad=True)
+    w = torch.randn(3, 2, 3, 3, requires_grad=True)
+    (dx,) = torch.autograd.grad(winograd_conv2d(x, w).pow(2).sum(), (x,), create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable|twice"):
+        dx.sum().backward()
+
+
+def test_bad_shapes_are_refused_with_their_sizes():
+    with pytest.raises(ValueError, match=r"3 x 3 filters, got weight of shape \(2, 2, 5, 5\)"):
+        winograd_conv2d(torch.randn(1, 2, 8, 8), torch.randn(2, 2, 5, 5))
+    with pytest.raises(ValueError, match=r"\(1, 3, 8, 8\) does not match"):
+        winograd_conv2d(torch.randn(1, 3, 8, 8), torch.randn(2, 2, 3, 3))
+    with pytest.raises(ValueError, match="smaller than the 3 x 3 filter"):
+        winograd_conv2d(torch.randn(1, 2, 2, 2), torch.randn(2, 2, 3, 3))
+
+
+def test_set_convolution_switches_only_the_eligible_convolutions_and_keeps_the_state_dict():
+    net = ResnetGenerator(1, 3, ngf=4, n_blocks=2)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    classes = [type(m) for m in net.modules()]
+    assert set_convolution(net, "winograd") == 4  # two 3x3 convolutions per block; the 7x7 and strided ones stay
+    assert sum(type(m) is WinogradConv2d for m in net.modules()) == 4
+    assert all(m.stride == (1, 1) and m.kernel_size == (3, 3) for m in net.modules() if type(m) is WinogradConv2d)
+    after = net.state_dict()
+    assert list(after) == list(before) and all(torch.equal(after[k], before[k]) for k in before)
+    assert set_convolution(net, "direct") == 4
+    assert [type(m) for m in net.modules()] == classes
+    assert set_convolution(NLayerDiscriminator(3, 4, 2), "winograd") == 0  # 4x4 strided: none eligible
+    with pytest.raises(ValueError, match="unknown convolution algorithm 'fft'"):
+        set_convolution(net, "fft")
+
+
+def test_a_generator_and_the_invariant_model_compute_the_same_with_winograd(eager):
+    torch.manual_seed(0)
+    nets = [ResnetGenerator(1, 3, ngf=4, n_blocks=2), InvariantModel(3, 1, ngf=4, n_blocks=2)]
+    for net, inp in zip(nets, (torch.rand(2, 1, 16, 16), torch.rand(2, 3, 12, 20))):
+        y = net(inp)
+        y = y[0] if isinstance(y, tuple) else y
+        grads = torch.autograd.grad(y.square().sum(), list(net.parameters()))
+        set_convolution(net, "winograd")
+        y2 = net(inp)
+        y2 = y2[0] if isinstance(y2, tuple) else y2
+        grads2 = torch.autograd.grad(y2.square().sum(), list(net.parameters()))
+        assert _rel(y2, y) < 1e-4
+        # per parameter, against the largest gradient (a bias before instance norm has a gradient of ~0)
+        scale = max(float(g.abs().max()) for g in grads)
+        assert max(float((a - b).abs().max()) for a, b in zip(grads2, grads)) < 1e-4 * scale
+
+
+def test_winograd_convolutions_compute_directly_where_they_would_not_pay(monkeypatch):
+    conv = nn.Conv2d(2, 3, 3, padding=1)
+    set_convolution(conv, "winograd")
+    assert type(conv) is WinogradConv2d
+    calls = []
+    monkeypatch.setattr(winograd, "winograd_conv2d", lambda *a, **k: calls.append(1))
+    x = torch.randn(1, 2, 8, 8)
+    with torch.autocast("cpu", torch.bfloat16):  # autocast: bf16 convolutions, directly
+        y = conv(x)
+    assert y.dtype == torch.bfloat16 and not calls
+    assert torch.equal(conv.to(torch.float64)(x.double()), F.conv2d(x.double(), conv.weight, conv.bias, padding=1))
+    assert not calls
+    conv.float()(x)
+    assert calls == [1]  # fp32 on the CPU: Winograd
+
+
+def test_compiled_transforms_compute_what_the_eager_ones_do():
+    g = torch.Generator().manual_seed(0)
+    x, w, b = torch.randn(1, 4, 10, 10, generator=g), torch.randn(4, 4, 3, 3, generator=g), torch.randn(4)
+    x.requires_grad_()
+    before = compiled_transforms()
+    try:
+        compiled_transforms(True)
+        y = winograd_conv2d(x, w, b)
+        assert compiled_transforms(), winograd._TRANSFORMS.failure  # compiled (a C++ compiler is at hand here)
+        (dx,) = torch.autograd.grad(y.sum(), (x,))
+        compiled_transforms(False)
+        y_eager = winograd_conv2d(x, w, b)
+        (dx_eager,) = torch.autograd.grad(y_eager.sum(), (x,))
+    finally:
+        compiled_transforms(before)
+    assert _rel(y, y_eager) < 1e-6 and _rel(dx, dx_eager) < 1e-6
+
+
+def test_a_failed_compile_falls_back_to_the_eager_transforms_with_a_warning(monkeypatch, caplog):
+    def broken(fn, **kwargs):
+        def run(*args):
+            raise RuntimeError("no C++ compiler found\nmore detail")
+        return run
+
+    transforms = winograd._Transforms()
+    monkeypatch.setattr(winograd, "_TRANSFORMS", transforms)
+    monkeypatch.setattr(torch, "compile", broken)
+    x, w = torch.randn(1, 2, 8, 8), torch.randn(3, 2, 3, 3)
+    with caplog.at_level(logging.WARNING, logger="domadapt.nets.winograd"):
+        y = winograd_conv2d(x, w, padding=1)
+    assert _rel(y, F.conv2d(x, w, padding=1)) < 2e-5
+    assert not transforms.compile and transforms.failure == "RuntimeError: no C++ compiler found"
+    assert "run eagerly" in caplog.text
+
+
+def test_the_recipe_switch_builds_winograd_nets_and_refuses_convs_checkpointing(tmp_path, eager):
+    data = tiny_recipe_data()
+    data["train"]["convolution"] = "winograd"
+    recipe = parse_recipe(data)
+    method = build_method(recipe)
+    assert sum(type(m) is WinogradConv2d for m in method.modules()) == 2 * (1 + 1 + 2)  # G_IA, G_IB, M's blocks
+    assert not any(type(m) is WinogradConv2d for m in build_method(parse_recipe(tiny_recipe_data())).modules())
+    prepare_run_dir(tmp_path / "run", recipe)
+    trainer = Trainer(recipe, tmp_path / "run", show_progress=False)
+    trainer.fit()  # a whole fit in fp32 on the CPU, through the Winograd convolutions
+    assert (tmp_path / "run" / "checkpoints" / "last.pt").exists()
+    data["method"]["checkpoint"] = "convs"
+    with pytest.raises(RecipeError, match="train.convolution: .*checkpoint: convs"):
+        parse_recipe(data)
+    data["train"]["convolution"] = "fft"
+    with pytest.raises(RecipeError, match="train.convolution"):
+        parse_recipe(data)
+
+
+def test_the_environment_can_keep_the_transforms_eager(monkeypatch):
+    monkeypatch.setenv("DOMADAPT_WINOGRAD_COMPILE", "0")
+    assert not winograd._Transforms().compile
+    monkeypatch.setenv("DOMADAPT_WINOGRAD_COMPILE", "1")
+    assert winograd._Transforms().compile
