@@ -202,6 +202,7 @@ def test_the_recipe_switch_builds_winograd_nets_and_refuses_convs_checkpointing(
     assert not any(type(m) is WinogradConv2d for m in build_method(parse_recipe(tiny_recipe_data())).modules())
     prepare_run_dir(tmp_path / "run", recipe)
     trainer = Trainer(recipe, tmp_path / "run", show_progress=False)
+    assert "3x3 convolutions by winograd (train.convolution)" in trainer.fast_paths()
     trainer.fit()  # a whole fit in fp32 on the CPU, through the Winograd convolutions
     assert (tmp_path / "run" / "checkpoints" / "last.pt").exists()
     data["method"]["checkpoint"] = "convs"
@@ -217,3 +218,12 @@ def test_the_environment_can_keep_the_transforms_eager(monkeypatch):
     assert not winograd._Transforms().compile
     monkeypatch.setenv("DOMADAPT_WINOGRAD_COMPILE", "1")
     assert winograd._Transforms().compile
+
+
+def test_fit_says_when_winograd_was_asked_for_but_computes_directly(tmp_path):
+    data = tiny_recipe_data()
+    data["train"].update(convolution="winograd", precision="bf16")
+    recipe = parse_recipe(data)
+    prepare_run_dir(tmp_path / "run", recipe)
+    line = Trainer(recipe, tmp_path / "run", show_progress=False).fast_paths()
+    assert "train.convolution: winograd asked for, but it computes only in fp32 on the CPU" in line

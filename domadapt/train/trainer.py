@@ -113,6 +113,11 @@ class Trainer(Checkpoints, HeldOutValidation):
                   f"channels_last {'on' if cfg.channels_last else 'off'} (train.channels_last)")
         parts = [p.describe(), layout,
                  "fused Adam" if self.device.type in FUSED_ADAM_DEVICES else "Adam (no fused kernel on this device)"]
+        if cfg.convolution != "direct":
+            parts.append(f"3x3 convolutions by {cfg.convolution} (train.convolution)"
+                         if self.device.type == "cpu" and p.name == "fp32" else
+                         f"train.convolution: {cfg.convolution} asked for, but it computes only in fp32 on the CPU: "
+                         f"3x3 convolutions direct")
         if cfg.flush_denormal:
             parts.append("subnormals flushed to zero" if self.flushing_denormals else
                          "train.flush_denormal asked for, but this CPU cannot flush subnormals (needs x86 SSE3)")
