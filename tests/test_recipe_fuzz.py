@@ -14,6 +14,7 @@ validate are trained for two steps. The number of cases tried is printed.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 import traceback
 from collections import Counter
@@ -28,6 +29,7 @@ import yaml
 from domadapt.config import MAX_DEPTH, build
 from domadapt.errors import DomadaptError, RecipeError
 from domadapt.recipe import apply_overrides, parse_recipe, read_recipe_file
+from domadapt.recipe.schema import TrainConfig
 from domadapt.study import load_study
 from domadapt.testing import tiny_recipe_data
 
@@ -573,7 +575,9 @@ def test_an_odd_key_is_one_line_in_the_key_path(key):
     data = tiny_recipe_data()
     data["train"][key] = 1
     msg = _error(data)
-    assert "unknown key" in msg and len(msg) < 500
+    # the message lists train's keys; what it says of the odd key itself stays short
+    listed = len(", ".join(f.name for f in dataclasses.fields(TrainConfig)))
+    assert "unknown key" in msg and "\n" not in msg and len(msg) < listed + 250
 
 
 def test_options_of_a_plugin_that_takes_none_are_listed_whatever_their_keys():

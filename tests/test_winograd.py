@@ -4,6 +4,8 @@ and size; the fallbacks; the recipe switch (train.convolution)."""
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 
 import pytest
 import torch
@@ -158,6 +160,8 @@ def test_winograd_convolutions_compute_directly_where_they_would_not_pay(monkeyp
     assert calls == [1]  # fp32 on the CPU: Winograd
 
 
+@pytest.mark.skipif(shutil.which(os.environ.get("CXX", "g++")) is None,
+                    reason="no C++ compiler for torch.compile's CPU backend here (the eager fallback is tested below)")
 def test_compiled_transforms_compute_what_the_eager_ones_do():
     g = torch.Generator().manual_seed(0)
     x, w, b = torch.randn(1, 4, 10, 10, generator=g), torch.randn(4, 4, 3, 3, generator=g), torch.randn(4)

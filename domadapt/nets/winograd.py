@@ -12,8 +12,8 @@ Where it pays: on a CPU without native bf16 (fp32 training, as on an AVX2-only x
 of the MDI step run close to the rate oneDNN reaches, so computing less is the way to go faster; the transforms
 are memory-bound element-wise work, fused into a few loops by ``torch.compile`` (its C++ backend), and the matrix
 products run in MKL. The interpolation points are 0, +-1, +-2 and infinity, the standard choice for F(4, 3); in
-fp32 the result differs from the direct convolution's by about 1e-5 of its largest value (the direct convolution
-in oneDNN differs from a float64 one by about 1e-6), as measured in ``tests/test_winograd.py``.
+fp32 the result differs from the direct convolution's by up to about 1e-5 of its largest value (in float64 by
+1e-12: the algorithm is exact but for rounding), as ``tests/test_winograd.py`` measures.
 
 :func:`set_convolution` switches every eligible ``nn.Conv2d`` of a net (3 x 3, stride 1, no dilation, one group,
 zero or no padding) to :class:`WinogradConv2d`, which has the same parameters and state dict and falls back to the
