@@ -231,3 +231,15 @@ def test_fit_says_when_winograd_was_asked_for_but_computes_directly(tmp_path):
     prepare_run_dir(tmp_path / "run", recipe)
     line = Trainer(recipe, tmp_path / "run", show_progress=False).fast_paths()
     assert "train.convolution: winograd asked for, but it computes only in fp32 on the CPU" in line
+
+
+def test_workspaces_are_kept_per_shape_and_only_the_most_recent_ones():
+    transforms = winograd._Transforms()
+    like = torch.zeros(1)
+    first = transforms.workspace(0, (36, 4, 2), like)
+    assert transforms.workspace(0, (36, 4, 2), like) is first  # reused, not reallocated
+    assert transforms.workspace(1, (36, 4, 2), like) is not first  # another slot
+    for i in range(transforms.kept):
+        transforms.workspace(0, (36, 5 + i, 2), like)
+    assert len(transforms._workspaces) == transforms.kept
+    assert transforms.workspace(0, (36, 4, 2), like) is not first  # the least recently used went first

@@ -25,6 +25,7 @@ transforms eager (no compiler needed, slower).
 
 from __future__ import annotations
 
+import collections
 import functools
 import logging
 import os
@@ -158,8 +159,7 @@ def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tens
     C)``, in the memory format of ``like``."""
     k, c = du.shape[1:]
     dw = (du.reshape(TILE * TILE, k * c).t() @ _filter_matrix(du.dtype, du.device)).view(k, c, 3, 3)
-    cl = like.is_contiguous(memory_format=torch.channels_last) and not like.is_contiguous()
-    return dw.contiguous(memory_format=_memory_format(cl))
+    return dw.contiguous(memory_format=_memory_format(_is_channels_last(like)))
 
 
 def _signature(args) -> tuple:
@@ -176,6 +176,7 @@ class _Transforms:
     transforms' results are new tensors (see docs/hardware.md for the step's peak memory).
     """
 
+    kept = 8  # workspaces kept: the most recently used
     names = ("input_transform", "input_transform_adjoint", "output_transform", "output_transform_adjoint")
 
     def __init__(self):
@@ -183,14 +184,19 @@ class _Transforms:
         self.failure: str | None = None
         self._compiled: dict[tuple, Callable] = {}
         self._eager = {name: globals()[name] for name in self.names}
-        self._workspaces: dict[tuple, torch.Tensor] = {}
+        self._workspaces: collections.OrderedDict[tuple, torch.Tensor] = collections.OrderedDict()
 
     def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
-        """Workspace ``slot`` (0 or 1) of ``shape``, in ``like``'s dtype and device; one per slot and shape."""
+        """Workspace ``slot`` (0 or 1) of ``shape``, in ``like``'s dtype and device; one per slot and shape, the
+        :attr:`kept` most recently used kept (a run's convolutions come in a few shapes; an evaluation at many
+        image sizes would otherwise keep one per size)."""
         key = (slot, shape, like.dtype, like.device)
         buf = self._workspaces.get(key)
         if buf is None:
             buf = self._workspaces[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+            while len(self._workspaces) > self.kept:
+                self._workspaces.popitem(last=False)
+        self._workspaces.move_to_end(key)
         return buf
 
     def __call__(self, name: str, *args):
