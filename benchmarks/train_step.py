@@ -146,6 +146,7 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     from domadapt.recipe import parse_recipe
     from domadapt.testing import tiny_recipe_data
     from domadapt.train.precision import resolve_precision
+    from domadapt.nets.winograd import computes_winograd
     from domadapt.train.layout import measure_channels_last
     from domadapt.train.trainer import DiscriminatorStep, GeneratorStep, build_method, make_adam
 
@@ -237,7 +238,8 @@ def step_worker(args, cfg: dict, mode: str) -> dict:
     out = {"size": cfg["spec"], "nets": cfg["nets"], "mode": mode, "precision": precision.name,
            "layout": "channels_last" if fmt == torch.channels_last else "contiguous", "steps": n_steps, "batch": b,
            # what the 3x3 stride-1 convolutions computed by: Winograd only in fp32 on the CPU (else direct)
-           "convolution": recipe.train.convolution if precision.name == "fp32" and device.type == "cpu" else "direct",
+           "convolution": "winograd" if computes_winograd(recipe.train.convolution, device.type, precision.name)
+           else "direct",
            "convolution_asked": recipe.train.convolution,
            "median_s": statistics.median(times), "mean_s": wall / n_steps, "times": times, "base_rss_kib": base_rss,
            "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}  # KiB on Linux

@@ -38,8 +38,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["CONVOLUTIONS", "Convolution", "WinogradConv2d", "compiled_transforms", "set_convolution",
-           "winograd_conv2d"]
+__all__ = ["CONVOLUTIONS", "Convolution", "WinogradConv2d", "compiled_transforms", "computes_winograd",
+           "set_convolution", "winograd_conv2d"]
 
 log = logging.getLogger(__name__)
 
@@ -177,13 +177,11 @@ class _Transforms:
     """
 
     kept = 8  # workspaces kept: the most recently used
-    names = ("input_transform", "input_transform_adjoint", "output_transform", "output_transform_adjoint")
 
     def __init__(self):
         self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
         self.failure: str | None = None
         self._compiled: dict[tuple, Callable] = {}
-        self._eager = {name: globals()[name] for name in self.names}
         self._workspaces: collections.OrderedDict[tuple, torch.Tensor] = collections.OrderedDict()
 
     def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
@@ -199,11 +197,11 @@ class _Transforms:
         self._workspaces.move_to_end(key)
         return buf
 
-    def __call__(self, name: str, *args):
-        eager = self._eager[name]
+    def __call__(self, eager: Callable, *args):
+        """``eager(*args)``, by its compiled form for these arguments' shapes while compiling works."""
         if not self.compile:
             return eager(*args)
-        key = (name, _signature(args))
+        key = (eager.__name__, _signature(args))
         fn = self._compiled.get(key)
         if fn is None:  # a function of its own per shape: compiled once, never recompiled (nor over dynamo's limit)
             code = eager.__code__.replace()
@@ -241,13 +239,13 @@ class _WinogradFunction(torch.autograd.Function):
         n, c, hp, wp = x.shape
         th, tw = (hp - 2) // OUT, (wp - 2) // OUT
         k, tiles, cl = w.shape[0], n * th * tw, _is_channels_last(x)
-        v = _TRANSFORMS("input_transform", x)
+        v = _TRANSFORMS(input_transform, x)
         m = torch.bmm(v, filter_transform(w), out=_TRANSFORMS.workspace(0, (TILE * TILE, tiles, k), x))
         del v
         ctx.save_for_backward(x, w)
         ctx.shape = (n, c, th, tw, cl)
         ctx.has_bias = b is not None
-        return _TRANSFORMS("output_transform", m, b, n, th, tw, cl)
+        return _TRANSFORMS(output_transform, m, b, n, th, tw, cl)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
@@ -256,14 +254,14 @@ class _WinogradFunction(torch.autograd.Function):
         n, c, th, tw, cl = ctx.shape
         tiles = n * th * tw
         dy = dy.contiguous(memory_format=_memory_format(cl))
-        dm = _TRANSFORMS("output_transform_adjoint", dy)
+        dm = _TRANSFORMS(output_transform_adjoint, dy)
         dx = dw = db = None
         if ctx.needs_input_grad[0]:
             dv = torch.bmm(dm, filter_transform(w).transpose(1, 2),
                            out=_TRANSFORMS.workspace(1, (TILE * TILE, tiles, c), x))
-            dx = _TRANSFORMS("input_transform_adjoint", dv, n, c, th, tw, cl)
+            dx = _TRANSFORMS(input_transform_adjoint, dv, n, c, th, tw, cl)
         if ctx.needs_input_grad[1]:  # the tiles of x again
-            v = _TRANSFORMS("input_transform", x)
+            v = _TRANSFORMS(input_transform, x)
             dw = filter_transform_adjoint(torch.bmm(dm.transpose(1, 2), v), w)  # (36, K, C)
         if ctx.has_bias and ctx.needs_input_grad[2]:
             db = dy.sum((0, 2, 3))
@@ -295,6 +293,12 @@ def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
         x = F.pad(x, (pw, pw + extra_w, ph, ph + extra_h)).contiguous(memory_format=fmt)
     y = _WinogradFunction.apply(x, weight, bias)
     return y[:, :, :h, :w].contiguous(memory_format=fmt) if extra_h or extra_w else y
+
+
+def computes_winograd(algorithm: str, device_type: str, precision: str) -> bool:
+    """Whether a run with ``train.convolution: algorithm`` on ``device_type`` in ``precision`` (``"fp32"``,
+    ``"bf16"``, ...) computes its eligible convolutions by Winograd (:class:`WinogradConv2d` decides per call)."""
+    return algorithm == "winograd" and device_type == "cpu" and precision == "fp32"
 
 
 class WinogradConv2d(nn.Conv2d):

@@ -38,6 +38,7 @@ from torch.utils.data import DataLoader, Subset
 
 from ..data.unaligned import UnalignedPairs
 from ..errors import CheckpointError, DataError, Interrupted, TrainingError
+from ..nets.winograd import computes_winograd
 from ..optim import FUSED_ADAM_DEVICES, make_adam
 from ..recipe import Recipe
 from ..rundir import RunDir
@@ -115,7 +116,7 @@ class Trainer(Checkpoints, HeldOutValidation):
                  "fused Adam" if self.device.type in FUSED_ADAM_DEVICES else "Adam (no fused kernel on this device)"]
         if cfg.convolution != "direct":
             parts.append(f"3x3 convolutions by {cfg.convolution} (train.convolution)"
-                         if self.device.type == "cpu" and p.name == "fp32" else
+                         if computes_winograd(cfg.convolution, self.device.type, p.name) else
                          f"train.convolution: {cfg.convolution} asked for, but it computes only in fp32 on the CPU: "
                          f"3x3 convolutions direct")
         if cfg.flush_denormal:
