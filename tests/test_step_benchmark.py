@@ -98,7 +98,7 @@ def test_each_fast_mode_runs_with_each_convolution_algorithm_and_winograd_comput
                            "released", "fast", "--steps", "1", "--warmup", "0", "--threads", "1", "--isa", "avx2",
                            "--convolution", "direct", "winograd", "--json", str(out)],
                           capture_output=True, text=True, timeout=600,
-                          env={**os.environ, "DOMADAPT_WINOGRAD_COMPILE": "0"})  # eager: no compile in a test
+                          env={**os.environ, "DOMADAPT_KERNEL_CACHE": str(tmp_path / "kernels")})
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(out.read_text())["results"]
     assert [(r["mode"], r["convolution"]) for r in results] == [

@@ -24,7 +24,7 @@ from domadapt.train.trainer import Trainer, build_method
 
 @pytest.fixture
 def eager():
-    """The tile transforms uncompiled (the same arithmetic; compiling takes seconds per shape)."""
+    """The tile transforms eager, not compiled (the same arithmetic, slower)."""
     before = compiled_transforms()
     compiled_transforms(False)
     yield
@@ -160,40 +160,86 @@ def test_winograd_convolutions_compute_directly_where_they_would_not_pay(monkeyp
     assert calls == [1]  # fp32 on the CPU: Winograd
 
 
-@pytest.mark.skipif(shutil.which(os.environ.get("CXX", "g++")) is None,
-                    reason="no C++ compiler for torch.compile's CPU backend here (the eager fallback is tested below)")
-def test_compiled_transforms_compute_what_the_eager_ones_do():
-    g = torch.Generator().manual_seed(0)
-    x, w, b = torch.randn(1, 4, 10, 10, generator=g), torch.randn(4, 4, 3, 3, generator=g), torch.randn(4)
-    x.requires_grad_()
+_NO_CC = not (os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang"))
+
+
+@pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here (the eager ones are tested above)")
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_compiled_transforms_compute_what_the_eager_ones_do(case, channels_last):
+    n, c, k, h, w_, padding, bias = case
+    g = torch.Generator().manual_seed(3)
+    x, w, b = torch.randn(n, c, h, w_, generator=g), torch.randn(k, c, 3, 3, generator=g), torch.randn(k, generator=g)
     before = compiled_transforms()
     try:
         compiled_transforms(True)
-        y = winograd_conv2d(x, w, b)
-        assert compiled_transforms(), winograd._TRANSFORMS.failure  # compiled (a C++ compiler is at hand here)
-        (dx,) = torch.autograd.grad(y.sum(), (x,))
+        _, compiled = _both(x, w, b if bias else None, padding, channels_last=channels_last)
+        assert compiled_transforms(), winograd._TRANSFORMS.failure  # compiled (a C compiler is at hand here)
         compiled_transforms(False)
-        y_eager = winograd_conv2d(x, w, b)
-        (dx_eager,) = torch.autograd.grad(y_eager.sum(), (x,))
+        direct, eager = _both(x, w, b if bias else None, padding, channels_last=channels_last)
     finally:
         compiled_transforms(before)
-    assert _rel(y, y_eager) < 1e-6 and _rel(dx, dx_eager) < 1e-6
+    for got, want, ref in zip(compiled, eager, direct):
+        assert _rel(got, want) < 2e-5 and _rel(got, ref) < 2e-5
+    fmt = torch.channels_last if channels_last and c > 1 and k > 1 else torch.contiguous_format
+    assert compiled[0].is_contiguous(memory_format=fmt) and compiled[1].is_contiguous(memory_format=fmt)
+
+
+@pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here")
+def test_compiled_transforms_read_any_strides_and_reuse_their_workspaces(monkeypatch):
+    transforms = winograd._Transforms()
+    monkeypatch.setattr(winograd, "_TRANSFORMS", transforms)
+    g = torch.Generator().manual_seed(4)
+    big, w = torch.randn(2, 9, 12, 14, generator=g), torch.randn(4, 5, 3, 3, generator=g)
+    x = big[:, 2:7, 1:11]  # a view: the larger tensor's strides, an offset
+    gy = torch.randn(2, 4, 8, 12, generator=g)
+    xd, wd = x.detach().requires_grad_(), w.detach().requires_grad_()
+    want = (F.conv2d(xd, wd), *torch.autograd.grad(F.conv2d(xd, wd), (xd, wd), gy))
+    for _ in range(2):  # the second time through the same workspaces
+        xw, ww = x.detach().requires_grad_(), w.detach().requires_grad_()
+        y = winograd_conv2d(xw, ww)
+        got = (y, *torch.autograd.grad(y, (xw, ww), gy))
+        assert all(_rel(a, b) < 2e-5 for a, b in zip(got, want))
+    assert transforms.compile and len(transforms._workspaces) == 6  # tiles, filters, products, their gradients
+
+
+@pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here")
+def test_the_kernels_are_compiled_once_into_the_cache_and_then_loaded(tmp_path, monkeypatch):
+    monkeypatch.setenv("DOMADAPT_KERNEL_CACHE", str(tmp_path / "kernels"))
+    winograd.build_kernels()
+    built = list((tmp_path / "kernels").iterdir())
+    assert len(built) == 1 and built[0].suffix == ".so"  # the library alone: no temporary file left
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("compiled again")
+
+    monkeypatch.setattr(winograd.subprocess, "run", no_compiler)
+    assert winograd.build_kernels().wg_input_transform  # loaded from the cache
+
+
+def test_a_compiler_that_fails_is_reported_and_leaves_nothing_behind(tmp_path, monkeypatch):
+    failing = tmp_path / "cc"
+    failing.write_text("#!/bin/sh\necho 'cc: error: unrecognized option' >&2\necho 'second line' >&2\nexit 1\n")
+    failing.chmod(0o755)
+    monkeypatch.setenv("CC", str(failing))
+    monkeypatch.setenv("DOMADAPT_KERNEL_CACHE", str(tmp_path / "kernels"))
+    with pytest.raises(RuntimeError, match=r"could not compile winograd_kernels.c: cc: error: unrecognized option$"):
+        winograd.build_kernels()
+    assert list((tmp_path / "kernels").iterdir()) == []
 
 
 def test_a_failed_compile_falls_back_to_the_eager_transforms_with_a_warning(monkeypatch, caplog):
-    def broken(fn, **kwargs):
-        def run(*args):
-            raise RuntimeError("no C++ compiler found\nmore detail")
-        return run
+    def broken():
+        raise RuntimeError("no C compiler found\nmore detail")
 
     transforms = winograd._Transforms()
     monkeypatch.setattr(winograd, "_TRANSFORMS", transforms)
-    monkeypatch.setattr(torch, "compile", broken)
+    monkeypatch.setattr(winograd, "build_kernels", broken)
     x, w = torch.randn(1, 2, 8, 8), torch.randn(3, 2, 3, 3)
     with caplog.at_level(logging.WARNING, logger="domadapt.nets.winograd"):
         y = winograd_conv2d(x, w, padding=1)
     assert _rel(y, F.conv2d(x, w, padding=1)) < 2e-5
-    assert not transforms.compile and transforms.failure == "RuntimeError: no C++ compiler found"
+    assert not transforms.compile and transforms.failure == "RuntimeError: no C compiler found"
     assert "run eagerly" in caplog.text
 
 

@@ -9,30 +9,41 @@ do a quarter of the direct convolution's arithmetic. The backward pass is the sa
 gradient of the products goes through the same 36 matrix products, transposed, and the transforms' adjoints.
 
 Where it pays: on a CPU without native bf16 (fp32 training, as on an AVX2-only x86 CPU) the direct convolutions
-of the MDI step run close to the rate oneDNN reaches, so computing less is the way to go faster; the transforms
-are memory-bound element-wise work, fused into a few loops by ``torch.compile`` (its C++ backend), and the matrix
-products run in MKL. The interpolation points are 0, +-1, +-2 and infinity, the standard choice for F(4, 3); in
-fp32 the result differs from the direct convolution's by up to about 1e-5 of its largest value (in float64 by
-1e-12: the algorithm is exact but for rounding), as ``tests/test_winograd.py`` measures.
+of the MDI step run close to the rate oneDNN reaches, so computing less is the way to go faster. The matrix
+products run in MKL (``torch.bmm``); the transforms are memory-bound element-wise work, done by the C loops of
+``winograd_kernels.c`` (compiled on first use with the system's C compiler and OpenMP, kept in
+:func:`kernel_cache`, called through ``ctypes``). They read the convolution's zero padding as zeros and cut partial
+blocks at the edges, and they and the matrix products write into workspaces kept from call to call, so a
+convolution allocates only what the direct one does. The interpolation points are 0, +-1, +-2 and infinity, the
+standard choice for F(4, 3); in fp32 the result differs from the direct convolution's by up to about 1e-5 of its
+largest value (in float64 by 1e-12: the algorithm is exact but for rounding), as ``tests/test_winograd.py``
+measures.
 
 :func:`set_convolution` switches every eligible ``nn.Conv2d`` of a net (3 x 3, stride 1, no dilation, one group,
 zero or no padding) to :class:`WinogradConv2d`, which has the same parameters and state dict and falls back to the
 direct convolution wherever this algorithm is not the fast one: on other devices (cuDNN chooses its own
 algorithms), under autocast or in another dtype than float32 (bf16 has too few digits for the transforms), and
-where gradients of gradients are needed (not supported here). ``DOMADAPT_WINOGRAD_COMPILE=0`` keeps the
-transforms eager (no compiler needed, slower).
+where gradients of gradients are needed (not supported here). Where no C compiler is found, or with
+``DOMADAPT_WINOGRAD_COMPILE=0``, the transforms run as eager PyTorch (the same arithmetic on padded copies,
+slower, with a warning where compiling failed); float64 inputs always take that path.
 """
 
 from __future__ import annotations
 
 import collections
+import ctypes
 import functools
+import hashlib
 import logging
 import os
-import types
+import platform
+import shutil
+import subprocess
+import tempfile
 import typing
 from fractions import Fraction
-from typing import Callable, Literal
+from pathlib import Path
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -147,11 +158,13 @@ def _filter_matrix(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     return torch.kron(g, g).to(dtype=dtype, device=device)
 
 
-def filter_transform(w: torch.Tensor) -> torch.Tensor:
-    """``G g G^T`` of every filter of ``w (K, C, 3, 3)``: ``(36, C, K)`` (a transposed view of (36, K, C))."""
+def filter_transform(w: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """``G g G^T`` of every filter of ``w (K, C, 3, 3)``: ``(36, C, K)`` (a transposed view of (36, K, C)), into
+    ``out`` ((36, K C)) where given."""
     k, c = w.shape[:2]
     flat = w.reshape(k * c, 9)
-    return (_filter_matrix(w.dtype, w.device) @ flat.t()).view(TILE * TILE, k, c).transpose(1, 2)
+    u = torch.mm(_filter_matrix(w.dtype, w.device), flat.t(), out=out)
+    return u.view(TILE * TILE, k, c).transpose(1, 2)
 
 
 def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -162,30 +175,116 @@ def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tens
     return dw.contiguous(memory_format=_memory_format(_is_channels_last(like)))
 
 
-def _signature(args) -> tuple:
-    return tuple((tuple(a.shape), a.stride(), a.dtype, a.device) if isinstance(a, torch.Tensor) else a
-                 for a in args)
+_SOURCE = Path(__file__).with_name("winograd_kernels.c")
+_I64, _PTR = ctypes.c_int64, ctypes.c_void_p
+_ARGTYPES = {  # the kernels' C signatures (winograd_kernels.c): pointers, sizes and strides, then the threads
+    "wg_input_transform": [_PTR] + [_I64] * 12 + [_PTR, ctypes.c_int],
+    "wg_input_transform_adjoint": [_PTR] + [_I64] * 8 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform": [_PTR, _PTR] + [_I64] * 6 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform_adjoint": [_PTR] + [_I64] * 10 + [_PTR, ctypes.c_int],
+}
+
+
+def kernel_cache() -> Path:
+    """Where the compiled kernels are kept: ``$DOMADAPT_KERNEL_CACHE``, else ``domadapt/kernels`` in the user's
+    cache directory (``$XDG_CACHE_HOME``, else ``~/.cache``)."""
+    if os.environ.get("DOMADAPT_KERNEL_CACHE"):
+        return Path(os.environ["DOMADAPT_KERNEL_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "domadapt" / "kernels"
+
+
+def _isa_flags() -> list[str]:
+    """The vector instructions to compile for: those PyTorch's own CPU kernels use in this process (so a process
+    limited to AVX2 by ``ATEN_CPU_CAPABILITY`` compiles for AVX2)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return []
+    capability = torch.backends.cpu.get_cpu_capability()
+    if capability.startswith("AVX512"):
+        return ["-mavx2", "-mfma", "-mavx512f", "-mavx512vl", "-mavx512bw", "-mavx512dq"]
+    return ["-mavx2", "-mfma"] if capability == "AVX2" else []
+
+
+def build_kernels() -> ctypes.CDLL:
+    """The tile transforms of ``winograd_kernels.c``, compiled (once per source, compiler and flags; kept in
+    :func:`kernel_cache`) by ``$CC`` or the system's ``cc`` with OpenMP, and loaded.
+
+    Raises:
+        RuntimeError: where no C compiler is found or it fails (its first line of error output).
+    """
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC)")
+    flags = ["-O3", "-fPIC", "-shared", "-fopenmp", "-fno-math-errno", *_isa_flags()]
+    key = hashlib.sha256(_SOURCE.read_bytes() + "\0".join([cc, *flags]).encode()).hexdigest()[:16]
+    lib = kernel_cache() / f"winograd-{key}.so"
+    if not lib.exists():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=lib.parent, prefix=lib.stem, suffix=".tmp")
+        os.close(fd)
+        try:
+            proc = subprocess.run([cc, *flags, str(_SOURCE), "-o", tmp], capture_output=True, text=True)
+            if proc.returncode:
+                first = (proc.stderr.strip().splitlines() or [f"exit status {proc.returncode}"])[0]
+                raise RuntimeError(f"{cc} could not compile {_SOURCE.name}: {first}")
+            os.replace(tmp, lib)  # whole or not at all: a concurrent process finds one or the other
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    dll = ctypes.CDLL(str(lib))
+    for name, argtypes in _ARGTYPES.items():
+        getattr(dll, name).argtypes, getattr(dll, name).restype = argtypes, None
+    return dll
+
+
+class _Kernels:
+    """Calls of the compiled tile transforms on float32 CPU tensors of any strides; each writes into a tensor given
+    to it. ``ph, pw``: the convolution's zero padding, which the transforms read as zeros (no padded copy)."""
+
+    def __init__(self, dll: ctypes.CDLL):
+        self.dll = dll
+
+    def input_transform(self, x: torch.Tensor, ph: int, pw: int, th: int, tw: int, v: torch.Tensor) -> torch.Tensor:
+        self.dll.wg_input_transform(x.data_ptr(), *x.shape, *x.stride(), ph, pw, th, tw, v.data_ptr(),
+                                    torch.get_num_threads())
+        return v
+
+    def input_transform_adjoint(self, dv: torch.Tensor, ph: int, pw: int, th: int, tw: int,
+                                dx: torch.Tensor) -> torch.Tensor:
+        self.dll.wg_input_transform_adjoint(dv.data_ptr(), *dx.shape, ph, pw, th, tw, dx.data_ptr(), *dx.stride(),
+                                            torch.get_num_threads())
+        return dx
+
+    def output_transform(self, m: torch.Tensor, bias: torch.Tensor | None, th: int, tw: int,
+                         y: torch.Tensor) -> torch.Tensor:
+        self.dll.wg_output_transform(m.data_ptr(), None if bias is None else bias.data_ptr(), *y.shape, th, tw,
+                                     y.data_ptr(), *y.stride(), torch.get_num_threads())
+        return y
+
+    def output_transform_adjoint(self, dy: torch.Tensor, th: int, tw: int, dm: torch.Tensor) -> torch.Tensor:
+        self.dll.wg_output_transform_adjoint(dy.data_ptr(), *dy.shape, *dy.stride(), th, tw, dm.data_ptr(),
+                                             torch.get_num_threads())
+        return dm
 
 
 class _Transforms:
-    """The four tile transforms, compiled by ``torch.compile`` on first use (one compiled kernel set per input
-    shape), or eager where compiling fails (no C++ compiler, for example): same arithmetic, slower.
+    """The compiled tile transforms (:func:`build_kernels`, on first use), or ``None`` where compiling fails (no C
+    compiler, for example) and the eager ones above compute the same, slower; and the workspaces.
 
-    The matrix products' results (the products of the forward pass, the tile gradients of the backward pass:
-    each 2.25 times an activation's size) go into two workspaces per shape, kept from call to call; the
-    transforms' results are new tensors (see docs/hardware.md for the step's peak memory).
+    The transforms and matrix products write the tiles, their products and the gradients of both (each 2.25
+    times an activation's size) into four workspaces per shape, kept from call to call; only the convolution's
+    output and input gradient are new tensors (see docs/hardware.md for the step's peak memory).
     """
 
-    kept = 8  # workspaces kept: the most recently used
+    kept = 24  # workspaces kept: the most recently used
 
     def __init__(self):
         self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
         self.failure: str | None = None
-        self._compiled: dict[tuple, Callable] = {}
+        self._kernels: _Kernels | None = None
         self._workspaces: collections.OrderedDict[tuple, torch.Tensor] = collections.OrderedDict()
 
     def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
-        """Workspace ``slot`` (0 or 1) of ``shape``, in ``like``'s dtype and device; one per slot and shape, the
+        """Workspace ``slot`` (0-3) of ``shape``, in ``like``'s dtype and device; one per slot and shape, the
         :attr:`kept` most recently used kept (a run's convolutions come in a few shapes; an evaluation at many
         image sizes would otherwise keep one per size)."""
         key = (slot, shape, like.dtype, like.device)
@@ -197,30 +296,28 @@ class _Transforms:
         self._workspaces.move_to_end(key)
         return buf
 
-    def __call__(self, eager: Callable, *args):
-        """``eager(*args)``, by its compiled form for these arguments' shapes while compiling works."""
-        if not self.compile:
-            return eager(*args)
-        key = (eager.__name__, _signature(args))
-        fn = self._compiled.get(key)
-        if fn is None:  # a function of its own per shape: compiled once, never recompiled (nor over dynamo's limit)
-            code = eager.__code__.replace()
-            fn = self._compiled[key] = torch.compile(types.FunctionType(code, eager.__globals__, eager.__name__),
-                                                     dynamic=False, fullgraph=True)
-        try:
-            return fn(*args)
-        except Exception as err:  # noqa: BLE001 - any compiler failure: the eager transforms compute the same
-            self.compile, self.failure = False, f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-            log.warning("winograd convolution: torch.compile failed (%s); its tile transforms run eagerly (slower)",
-                        self.failure)
-            return eager(*args)
+    def kernels(self, x: torch.Tensor) -> _Kernels | None:
+        """The compiled transforms for ``x`` (float32 on the CPU), while compiling works; else ``None``."""
+        if not self.compile or x.dtype != torch.float32 or x.device.type != "cpu":
+            return None
+        if self._kernels is None:
+            try:
+                self._kernels = _Kernels(build_kernels())
+            except Exception as err:  # noqa: BLE001 - any build failure: the eager transforms compute the same
+                first = str(err).splitlines()[0] if str(err) else ""
+                self.compile, self.failure = False, f"{type(err).__name__}: {first}"
+                log.warning("winograd convolution: its tile transforms could not be compiled (%s); they run eagerly "
+                            "(slower)", self.failure)
+                return None
+        return self._kernels
 
 
 _TRANSFORMS = _Transforms()
 
 
 def compiled_transforms(enabled: bool | None = None) -> bool:
-    """Whether the tile transforms are compiled (``True`` until compiling fails once); ``enabled`` sets it."""
+    """Whether the tile transforms are the compiled ones (``True`` until compiling fails once); ``enabled`` sets
+    it."""
     if enabled is not None:
         _TRANSFORMS.compile = bool(enabled)
     return _TRANSFORMS.compile
@@ -231,21 +328,21 @@ def _is_channels_last(x: torch.Tensor) -> bool:
 
 
 class _WinogradFunction(torch.autograd.Function):
-    """The valid (unpadded) 3 x 3 convolution of ``x (N, C, 4 th + 2, 4 tw + 2)``; saves only ``x`` and ``w``:
-    the backward pass transforms them again rather than keeping the 2.25x larger tiles."""
+    """The valid (unpadded) 3 x 3 convolution of ``x (N, C, 4 th + 2, 4 tw + 2)`` by the eager transforms; saves
+    only ``x`` and ``w``: the backward pass transforms them again rather than keeping the 2.25x larger tiles."""
 
     @staticmethod
     def forward(ctx, x, w, b):
         n, c, hp, wp = x.shape
         th, tw = (hp - 2) // OUT, (wp - 2) // OUT
         k, tiles, cl = w.shape[0], n * th * tw, _is_channels_last(x)
-        v = _TRANSFORMS(input_transform, x)
+        v = input_transform(x)
         m = torch.bmm(v, filter_transform(w), out=_TRANSFORMS.workspace(0, (TILE * TILE, tiles, k), x))
         del v
         ctx.save_for_backward(x, w)
         ctx.shape = (n, c, th, tw, cl)
         ctx.has_bias = b is not None
-        return _TRANSFORMS(output_transform, m, b, n, th, tw, cl)
+        return output_transform(m, b, n, th, tw, cl)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
@@ -254,18 +351,61 @@ class _WinogradFunction(torch.autograd.Function):
         n, c, th, tw, cl = ctx.shape
         tiles = n * th * tw
         dy = dy.contiguous(memory_format=_memory_format(cl))
-        dm = _TRANSFORMS(output_transform_adjoint, dy)
+        dm = output_transform_adjoint(dy)
         dx = dw = db = None
         if ctx.needs_input_grad[0]:
             dv = torch.bmm(dm, filter_transform(w).transpose(1, 2),
                            out=_TRANSFORMS.workspace(1, (TILE * TILE, tiles, c), x))
-            dx = _TRANSFORMS(input_transform_adjoint, dv, n, c, th, tw, cl)
+            dx = input_transform_adjoint(dv, n, c, th, tw, cl)
         if ctx.needs_input_grad[1]:  # the tiles of x again
-            v = _TRANSFORMS(input_transform, x)
-            dw = filter_transform_adjoint(torch.bmm(dm.transpose(1, 2), v), w)  # (36, K, C)
+            dw = filter_transform_adjoint(torch.bmm(dm.transpose(1, 2), input_transform(x)), w)  # (36, K, C)
         if ctx.has_bias and ctx.needs_input_grad[2]:
             db = dy.sum((0, 2, 3))
         return dx, dw, db
+
+
+class _CompiledWinogradFunction(torch.autograd.Function):
+    """The 3 x 3 convolution of ``x (N, C, H, W)`` with zero padding ``(ph, pw)`` by the compiled transforms, which
+    read the padding as zeros and cut partial blocks at the edges: no padded or cropped copies. Every tile-sized
+    intermediate goes into a workspace, so a call allocates only what the direct convolution does (its output;
+    in the backward pass the input and filter gradients). Saves only ``x`` and ``w``."""
+
+    @staticmethod
+    def forward(ctx, x, w, b, ph, pw, kernels):
+        n, c, h, wd = x.shape
+        k = w.shape[0]
+        ho, wo = h + 2 * ph - 2, wd + 2 * pw - 2
+        th, tw = -(-ho // OUT), -(-wo // OUT)
+        tiles, cl = n * th * tw, _is_channels_last(x)
+        v = kernels.input_transform(x, ph, pw, th, tw, _TRANSFORMS.workspace(2, (TILE * TILE, tiles, c), x))
+        u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
+        m = torch.bmm(v, u, out=_TRANSFORMS.workspace(0, (TILE * TILE, tiles, k), x))
+        ctx.save_for_backward(x, w)
+        ctx.geometry = (ph, pw, th, tw, cl)
+        ctx.kernels, ctx.has_bias = kernels, b is not None
+        y = torch.empty((n, k, ho, wo), dtype=x.dtype, memory_format=_memory_format(cl))
+        return kernels.output_transform(m, None if b is None else b.contiguous(), th, tw, y)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, dy):
+        x, w = ctx.saved_tensors
+        ph, pw, th, tw, cl = ctx.geometry
+        kernels, (k, c), tiles = ctx.kernels, w.shape[:2], x.shape[0] * th * tw
+        dm = kernels.output_transform_adjoint(dy, th, tw, _TRANSFORMS.workspace(3, (TILE * TILE, tiles, k), x))
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
+            dv = torch.bmm(dm, u.transpose(1, 2), out=_TRANSFORMS.workspace(1, (TILE * TILE, tiles, c), x))
+            dx = torch.empty(x.shape, dtype=x.dtype, memory_format=_memory_format(cl)).zero_()
+            dx = kernels.input_transform_adjoint(dv, ph, pw, th, tw, dx)
+        if ctx.needs_input_grad[1]:  # the tiles of x again
+            v = kernels.input_transform(x, ph, pw, th, tw, _TRANSFORMS.workspace(2, (TILE * TILE, tiles, c), x))
+            du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
+            dw = filter_transform_adjoint(du, w)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            db = dy.sum((0, 2, 3))
+        return dx, dw, db, None, None, None
 
 
 def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None,
@@ -287,6 +427,9 @@ def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
     if h < 1 or w < 1:
         raise ValueError(f"winograd_conv2d: input of shape {tuple(x.shape)} with padding {(ph, pw)} is smaller "
                          f"than the 3 x 3 filter")
+    kernels = _TRANSFORMS.kernels(x) if weight.dtype == x.dtype else None
+    if kernels is not None and (bias is None or bias.dtype == x.dtype):
+        return _CompiledWinogradFunction.apply(x, weight, bias, ph, pw, kernels)
     extra_h, extra_w = -h % OUT, -w % OUT
     fmt = _memory_format(_is_channels_last(x))
     if ph or pw or extra_h or extra_w:
