@@ -204,6 +204,23 @@ def test_compiled_transforms_read_any_strides_and_reuse_their_workspaces(monkeyp
 
 
 @pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here")
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_a_large_image_goes_through_in_parts_with_the_same_result(monkeypatch, channels_last):
+    transforms = winograd._Transforms()
+    transforms.chunk_bytes = 3 * 36 * 6 * 6 * 4  # three tile rows: 6 tiles of 36 points at 6 channels, fp32
+    monkeypatch.setattr(winograd, "_TRANSFORMS", transforms)
+    assert transforms.rows_per_chunk(2 * 6, 6, 6) == 3 and transforms.rows_per_chunk(2, 6, 6) == 2
+    assert transforms.rows_per_chunk(9, 600, 600) == 1  # at least one row
+    g = torch.Generator().manual_seed(5)
+    x, w, b = torch.randn(2, 5, 22, 23, generator=g), torch.randn(6, 5, 3, 3, generator=g), torch.randn(6, generator=g)
+    direct, parts = _both(x, w, b, 1, channels_last=channels_last)  # 2 images x 6 tile rows: 4 parts, the last short
+    for got, want in zip(parts, direct):
+        assert _rel(got, want) < 2e-5
+    sizes = {buf.numel() for buf in transforms._workspaces.values()}
+    assert max(sizes) <= transforms.chunk_bytes // 4  # no workspace larger than a part
+
+
+@pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here")
 def test_the_kernels_are_compiled_once_into_the_cache_and_then_loaded(tmp_path, monkeypatch):
     monkeypatch.setenv("DOMADAPT_KERNEL_CACHE", str(tmp_path / "kernels"))
     winograd.build_kernels()
@@ -282,10 +299,12 @@ def test_fit_says_when_winograd_was_asked_for_but_computes_directly(tmp_path):
 def test_workspaces_are_kept_per_shape_and_only_the_most_recent_ones():
     transforms = winograd._Transforms()
     like = torch.zeros(1)
-    first = transforms.workspace(0, (36, 4, 2), like)
-    assert transforms.workspace(0, (36, 4, 2), like) is first  # reused, not reallocated
-    assert transforms.workspace(1, (36, 4, 2), like) is not first  # another slot
+    first = transforms.workspace(0, (36, 4, 2), like).data_ptr()
+    assert transforms.workspace(0, (36, 4, 2), like).data_ptr() == first  # reused, not reallocated
+    assert transforms.workspace(1, (36, 4, 2), like).data_ptr() != first  # another slot
+    part = transforms.workspace(0, (36, 3, 2), like, capacity=36 * 4 * 2)  # a shorter last part: the same buffer
+    assert part.data_ptr() == first and part.shape == (36, 3, 2) and part.is_contiguous()
     for i in range(transforms.kept):
         transforms.workspace(0, (36, 5 + i, 2), like)
     assert len(transforms._workspaces) == transforms.kept
-    assert transforms.workspace(0, (36, 4, 2), like) is not first  # the least recently used went first
+    assert (0, 36 * 4 * 2, like.dtype, like.device) not in transforms._workspaces  # the least recently used went

@@ -178,10 +178,10 @@ def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tens
 _SOURCE = Path(__file__).with_name("winograd_kernels.c")
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
 _ARGTYPES = {  # the kernels' C signatures (winograd_kernels.c): pointers, sizes and strides, then the threads
-    "wg_input_transform": [_PTR] + [_I64] * 12 + [_PTR, ctypes.c_int],
-    "wg_input_transform_adjoint": [_PTR] + [_I64] * 8 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
-    "wg_output_transform": [_PTR, _PTR] + [_I64] * 6 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
-    "wg_output_transform_adjoint": [_PTR] + [_I64] * 10 + [_PTR, ctypes.c_int],
+    "wg_input_transform": [_PTR] + [_I64] * 14 + [_PTR, ctypes.c_int],
+    "wg_input_transform_adjoint": [_PTR] + [_I64] * 10 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform": [_PTR, _PTR] + [_I64] * 8 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform_adjoint": [_PTR] + [_I64] * 12 + [_PTR, ctypes.c_int],
 }
 
 
@@ -238,31 +238,31 @@ def build_kernels() -> ctypes.CDLL:
 
 class _Kernels:
     """Calls of the compiled tile transforms on float32 CPU tensors of any strides; each writes into a tensor given
-    to it. ``ph, pw``: the convolution's zero padding, which the transforms read as zeros (no padded copy)."""
+    to it. ``ph, pw``: the convolution's zero padding, which the transforms read as zeros (no padded copy);
+    ``th, tw``: tile rows and columns per image; ``row0, rows``: the part of the tile rows (counted over all images)
+    that this call covers, whose ``rows * tw`` tiles the (36, rows tw, C) tensors hold."""
 
     def __init__(self, dll: ctypes.CDLL):
         self.dll = dll
 
-    def input_transform(self, x: torch.Tensor, ph: int, pw: int, th: int, tw: int, v: torch.Tensor) -> torch.Tensor:
-        self.dll.wg_input_transform(x.data_ptr(), *x.shape, *x.stride(), ph, pw, th, tw, v.data_ptr(),
+    def input_transform(self, x, ph, pw, th, tw, row0, rows, v):
+        self.dll.wg_input_transform(x.data_ptr(), *x.shape, *x.stride(), ph, pw, th, tw, row0, rows, v.data_ptr(),
                                     torch.get_num_threads())
         return v
 
-    def input_transform_adjoint(self, dv: torch.Tensor, ph: int, pw: int, th: int, tw: int,
-                                dx: torch.Tensor) -> torch.Tensor:
-        self.dll.wg_input_transform_adjoint(dv.data_ptr(), *dx.shape, ph, pw, th, tw, dx.data_ptr(), *dx.stride(),
-                                            torch.get_num_threads())
+    def input_transform_adjoint(self, dv, ph, pw, th, tw, row0, rows, dx):
+        self.dll.wg_input_transform_adjoint(dv.data_ptr(), *dx.shape, ph, pw, th, tw, row0, rows, dx.data_ptr(),
+                                            *dx.stride(), torch.get_num_threads())
         return dx
 
-    def output_transform(self, m: torch.Tensor, bias: torch.Tensor | None, th: int, tw: int,
-                         y: torch.Tensor) -> torch.Tensor:
+    def output_transform(self, m, bias, th, tw, row0, rows, y):
         self.dll.wg_output_transform(m.data_ptr(), None if bias is None else bias.data_ptr(), *y.shape, th, tw,
-                                     y.data_ptr(), *y.stride(), torch.get_num_threads())
+                                     row0, rows, y.data_ptr(), *y.stride(), torch.get_num_threads())
         return y
 
-    def output_transform_adjoint(self, dy: torch.Tensor, th: int, tw: int, dm: torch.Tensor) -> torch.Tensor:
-        self.dll.wg_output_transform_adjoint(dy.data_ptr(), *dy.shape, *dy.stride(), th, tw, dm.data_ptr(),
-                                             torch.get_num_threads())
+    def output_transform_adjoint(self, dy, th, tw, row0, rows, dm):
+        self.dll.wg_output_transform_adjoint(dy.data_ptr(), *dy.shape, *dy.stride(), th, tw, row0, rows,
+                                             dm.data_ptr(), torch.get_num_threads())
         return dm
 
 
@@ -276,6 +276,7 @@ class _Transforms:
     """
 
     kept = 24  # workspaces kept: the most recently used
+    chunk_bytes = 32 << 20  # the compiled path's tiles of one convolution, per workspace: larger images go in parts
 
     def __init__(self):
         self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
@@ -283,18 +284,30 @@ class _Transforms:
         self._kernels: _Kernels | None = None
         self._workspaces: collections.OrderedDict[tuple, torch.Tensor] = collections.OrderedDict()
 
-    def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
-        """Workspace ``slot`` (0-3) of ``shape``, in ``like``'s dtype and device; one per slot and shape, the
-        :attr:`kept` most recently used kept (a run's convolutions come in a few shapes; an evaluation at many
-        image sizes would otherwise keep one per size)."""
-        key = (slot, shape, like.dtype, like.device)
+    def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor,
+                  capacity: int | None = None) -> torch.Tensor:
+        """Workspace ``slot`` of ``shape``, in ``like``'s dtype and device: a contiguous view of the slot's buffer
+        of ``capacity`` elements (default: the shape's), one buffer per slot and capacity, the :attr:`kept` most
+        recently used kept (a run's convolutions come in a few shapes; an evaluation at many image sizes would
+        otherwise keep one per size)."""
+        numel = 1
+        for d in shape:
+            numel *= d
+        capacity = numel if capacity is None else capacity
+        key = (slot, capacity, like.dtype, like.device)
         buf = self._workspaces.get(key)
         if buf is None:
-            buf = self._workspaces[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+            buf = self._workspaces[key] = torch.empty(capacity, dtype=like.dtype, device=like.device)
             while len(self._workspaces) > self.kept:
                 self._workspaces.popitem(last=False)
         self._workspaces.move_to_end(key)
-        return buf
+        return buf[:numel].view(shape)
+
+    def rows_per_chunk(self, tile_rows: int, tile_cols: int, channels: int) -> int:
+        """How many tile rows one call of the compiled transforms covers: all of them where their tiles fit in
+        :attr:`chunk_bytes`, else as many as fit (at least one)."""
+        per_row = TILE * TILE * tile_cols * channels * 4
+        return max(1, min(tile_rows, self.chunk_bytes // per_row))
 
     def kernels(self, x: torch.Tensor) -> _Kernels | None:
         """The compiled transforms for ``x`` (float32 on the CPU), while compiling works; else ``None``."""
@@ -366,9 +379,10 @@ class _WinogradFunction(torch.autograd.Function):
 
 class _CompiledWinogradFunction(torch.autograd.Function):
     """The 3 x 3 convolution of ``x (N, C, H, W)`` with zero padding ``(ph, pw)`` by the compiled transforms, which
-    read the padding as zeros and cut partial blocks at the edges: no padded or cropped copies. Every tile-sized
-    intermediate goes into a workspace, so a call allocates only what the direct convolution does (its output;
-    in the backward pass the input and filter gradients). Saves only ``x`` and ``w``."""
+    read the padding as zeros and cut partial blocks at the edges: no padded or cropped copies. The tiles go
+    through in parts of at most :attr:`_Transforms.chunk_bytes` each, every tile-sized intermediate in a
+    workspace, so a call allocates only what the direct convolution does (its output; in the backward pass the
+    input and filter gradients), at any image size. Saves only ``x`` and ``w``."""
 
     @staticmethod
     def forward(ctx, x, w, b, ph, pw, kernels):
@@ -376,32 +390,51 @@ class _CompiledWinogradFunction(torch.autograd.Function):
         k = w.shape[0]
         ho, wo = h + 2 * ph - 2, wd + 2 * pw - 2
         th, tw = -(-ho // OUT), -(-wo // OUT)
-        tiles, cl = n * th * tw, _is_channels_last(x)
-        v = kernels.input_transform(x, ph, pw, th, tw, _TRANSFORMS.workspace(2, (TILE * TILE, tiles, c), x))
+        cl, total = _is_channels_last(x), n * th
+        step = _TRANSFORMS.rows_per_chunk(total, tw, max(c, k))
         u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
-        m = torch.bmm(v, u, out=_TRANSFORMS.workspace(0, (TILE * TILE, tiles, k), x))
-        ctx.save_for_backward(x, w)
-        ctx.geometry = (ph, pw, th, tw, cl)
-        ctx.kernels, ctx.has_bias = kernels, b is not None
+        bias = None if b is None else b.contiguous()
         y = torch.empty((n, k, ho, wo), dtype=x.dtype, memory_format=_memory_format(cl))
-        return kernels.output_transform(m, None if b is None else b.contiguous(), th, tw, y)
+        cap_c, cap_k = TILE * TILE * step * tw * c, TILE * TILE * step * tw * k  # a whole part's workspace
+        for row0 in range(0, total, step):
+            rows = min(step, total - row0)
+            v = _TRANSFORMS.workspace(2, (TILE * TILE, rows * tw, c), x, cap_c)
+            v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, v)
+            m = torch.bmm(v, u, out=_TRANSFORMS.workspace(0, (TILE * TILE, rows * tw, k), x, cap_k))
+            kernels.output_transform(m, bias, th, tw, row0, rows, y)
+        ctx.save_for_backward(x, w)
+        ctx.geometry = (ph, pw, th, tw, cl, step)
+        ctx.kernels, ctx.has_bias = kernels, b is not None
+        return y
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, dy):
         x, w = ctx.saved_tensors
-        ph, pw, th, tw, cl = ctx.geometry
-        kernels, (k, c), tiles = ctx.kernels, w.shape[:2], x.shape[0] * th * tw
-        dm = kernels.output_transform_adjoint(dy, th, tw, _TRANSFORMS.workspace(3, (TILE * TILE, tiles, k), x))
-        dx = dw = db = None
-        if ctx.needs_input_grad[0]:
+        ph, pw, th, tw, cl, step = ctx.geometry
+        kernels, (k, c), total = ctx.kernels, w.shape[:2], x.shape[0] * th
+        want_dx, want_dw = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        dx = dw = db = du = u = None
+        if want_dx:
             u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
-            dv = torch.bmm(dm, u.transpose(1, 2), out=_TRANSFORMS.workspace(1, (TILE * TILE, tiles, c), x))
             dx = torch.empty(x.shape, dtype=x.dtype, memory_format=_memory_format(cl)).zero_()
-            dx = kernels.input_transform_adjoint(dv, ph, pw, th, tw, dx)
-        if ctx.needs_input_grad[1]:  # the tiles of x again
-            v = kernels.input_transform(x, ph, pw, th, tw, _TRANSFORMS.workspace(2, (TILE * TILE, tiles, c), x))
-            du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
+        cap_c, cap_k = TILE * TILE * step * tw * c, TILE * TILE * step * tw * k
+        for row0 in range(0, total, step) if want_dx or want_dw else ():
+            rows = min(step, total - row0)
+            dm = _TRANSFORMS.workspace(3, (TILE * TILE, rows * tw, k), x, cap_k)
+            dm = kernels.output_transform_adjoint(dy, th, tw, row0, rows, dm)
+            if want_dx:
+                dv = _TRANSFORMS.workspace(1, (TILE * TILE, rows * tw, c), x, cap_c)
+                dv = torch.bmm(dm, u.transpose(1, 2), out=dv)
+                kernels.input_transform_adjoint(dv, ph, pw, th, tw, row0, rows, dx)
+            if want_dw:  # the tiles of x again
+                v = _TRANSFORMS.workspace(2, (TILE * TILE, rows * tw, c), x, cap_c)
+                v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, v)
+                if du is None:
+                    du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
+                else:
+                    du.baddbmm_(dm.transpose(1, 2), v)
+        if want_dw:
             dw = filter_transform_adjoint(du, w)
         if ctx.has_bias and ctx.needs_input_grad[2]:
             db = dy.sum((0, 2, 3))

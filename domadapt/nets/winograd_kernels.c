@@ -4,7 +4,9 @@
  * through ctypes; each function writes into memory its caller allocated, so a transform needs no buffer of
  * its own beyond three 6 x 6 x 64 blocks on each thread's stack. Tensors are given by a data pointer and
  * strides counted in elements (any layout); the tiles, products and their gradients are (36, P, C) contiguous,
- * P = N * th * tw tiles in the order (image, tile row, tile column), C the channels.
+ * C the channels. A call covers `rows` rows of tiles from row0 on, counted over all images (image i's tile row t is
+ * row i th + t), so P = rows * tw tiles in the order (image, tile row, tile column): a large image's tiles can be
+ * transformed a part at a time.
  *
  * The matrices are the module's: B^T (6 x 6) for the input tiles, A^T (4 x 6) for the output blocks, with the
  * interpolation points 0, 1, -1, 2, -2 and infinity.
@@ -82,12 +84,13 @@ static inline int inside(i64 r0, i64 c0, int rows, int cols, i64 h, i64 w) {
  * columns left (and as many as the th x tw tiles need below and right): tile (t, u) starts at row 4 t - ph and
  * column 4 u - pw. */
 void wg_input_transform(const float *x, i64 n, i64 c, i64 h, i64 w, i64 sn, i64 sc, i64 sh, i64 sw, i64 ph, i64 pw,
-                        i64 th, i64 tw, float *v, int threads) {
-    const i64 tiles = n * th * tw;
+                        i64 th, i64 tw, i64 row0, i64 rows, float *v, int threads) {
+    const i64 tiles = rows * tw;
+    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float buf[36 * CB], tmp[36 * CB];
-        const i64 img = p / (th * tw), r0 = 4 * ((p / tw) % th) - ph, c0 = 4 * (p % tw) - pw;
+        const i64 row = row0 + p / tw, img = row / th, r0 = 4 * (row % th) - ph, c0 = 4 * (p % tw) - pw;
         const int whole = inside(r0, c0, 6, 6, h, w), direct = whole && sc == 1;
         const float *base = x + img * sn + r0 * sh + c0 * sw; /* only read at positions inside the image */
         for (i64 ch = 0; ch < c; ch += CB) {
@@ -123,17 +126,18 @@ void wg_input_transform(const float *x, i64 n, i64 c, i64 h, i64 w, i64 sn, i64 
 /* dx (N, C, h, w) += B dV B^T of every tile, the overlapping tiles summed, the padding dropped. Tile rows of one
  * parity do not overlap (4 rows apart, 6 rows tall), so each parity's rows run in parallel, a row's tiles in order. */
 void wg_input_transform_adjoint(const float *dv, i64 n, i64 c, i64 h, i64 w, i64 ph, i64 pw, i64 th, i64 tw,
-                                float *dx, i64 sn, i64 sc, i64 sh, i64 sw, int threads) {
-    const i64 tiles = n * th * tw, half = (th + 1) / 2;
+                                i64 row0, i64 rows, float *dx, i64 sn, i64 sc, i64 sh, i64 sw, int threads) {
+    const i64 tiles = rows * tw, half = (rows + 1) / 2;
+    (void)n;
 #pragma omp parallel num_threads(threads)
     for (int parity = 0; parity < 2; parity++) {
 #pragma omp for schedule(static)
-        for (i64 r = 0; r < n * half; r++) {
+        for (i64 r = 0; r < half; r++) {
             float tmp[36 * CB], out[36 * CB];
-            const i64 img = r / half, t = 2 * (r % half) + parity;
-            if (t >= th) continue;
+            const i64 local = 2 * r + parity, img = (row0 + local) / th, t = (row0 + local) % th;
+            if (local >= rows) continue;
             for (i64 u = 0; u < tw; u++) {
-                const i64 p = (img * th + t) * tw + u, r0 = 4 * t - ph, c0 = 4 * u - pw;
+                const i64 p = local * tw + u, r0 = 4 * t - ph, c0 = 4 * u - pw;
                 const int whole = inside(r0, c0, 6, 6, h, w);
                 float *base = dx + img * sn + r0 * sh + c0 * sw; /* only written inside the image */
                 for (i64 ch = 0; ch < c; ch += CB) {
@@ -178,13 +182,14 @@ void wg_input_transform_adjoint(const float *dv, i64 n, i64 c, i64 h, i64 w, i64
 
 /* y (N, K, ho, wo) = A^T M A of the products m (36, P, K), plus bias (NULL: none); block (t, u) is rows 4 t to
  * 4 t + 3 and columns 4 u to 4 u + 3, cut at the output's edge. */
-void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho, i64 wo, i64 th, i64 tw, float *y,
-                         i64 sn, i64 sk, i64 sh, i64 sw, int threads) {
-    const i64 tiles = n * th * tw;
+void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho, i64 wo, i64 th, i64 tw, i64 row0,
+                         i64 rows, float *y, i64 sn, i64 sk, i64 sh, i64 sw, int threads) {
+    const i64 tiles = rows * tw;
+    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float tmp[24 * CB], out[16 * CB];
-        const i64 img = p / (th * tw), r0 = 4 * ((p / tw) % th), c0 = 4 * (p % tw);
+        const i64 row = row0 + p / tw, img = row / th, r0 = 4 * (row % th), c0 = 4 * (p % tw);
         const int rows = min_int(4, ho - r0), cols = min_int(4, wo - c0);
         float *base = y + img * sn + r0 * sh + c0 * sw;
         for (i64 k0 = 0; k0 < k; k0 += CB) {
@@ -228,12 +233,13 @@ void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho
 
 /* dm (36, P, K) = A dY A^T of every 4 x 4 block of dy (N, K, ho, wo), zeros past the output's edge. */
 void wg_output_transform_adjoint(const float *dy, i64 n, i64 k, i64 ho, i64 wo, i64 sn, i64 sk, i64 sh, i64 sw,
-                                 i64 th, i64 tw, float *dm, int threads) {
-    const i64 tiles = n * th * tw;
+                                 i64 th, i64 tw, i64 row0, i64 rows, float *dm, int threads) {
+    const i64 tiles = rows * tw;
+    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float buf[16 * CB], tmp[24 * CB];
-        const i64 img = p / (th * tw), r0 = 4 * ((p / tw) % th), c0 = 4 * (p % tw);
+        const i64 row = row0 + p / tw, img = row / th, r0 = 4 * (row % th), c0 = 4 * (p % tw);
         const int rows = min_int(4, ho - r0), cols = min_int(4, wo - c0), direct = rows == 4 && cols == 4 && sk == 1;
         const float *base = dy + img * sn + r0 * sh + c0 * sw;
         for (i64 k0 = 0; k0 < k; k0 += CB) {

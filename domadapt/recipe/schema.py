@@ -104,8 +104,8 @@ class TrainConfig:
         "channels-last; bf16 on AMX is faster channels-last); the choice is kept in the run's checkpoints")})
     convolution: Literal["direct", "winograd"] = field(default="direct", metadata={"doc": (
         "how the nets' 3 x 3 stride-1 convolutions compute on the CPU in fp32: direct (oneDNN) or winograd "
-        "(Winograd's F(4 x 4, 3 x 3): a quarter of the multiplications, the tile transforms compiled by "
-        "torch.compile; results within about 1e-5 of the direct ones; see docs/hardware.md). Elsewhere (a GPU, "
+        "(Winograd's F(4 x 4, 3 x 3): a quarter of the multiplications, the tile transforms C loops compiled on "
+        "first use; results within about 1e-5 of the direct ones; see docs/hardware.md). Elsewhere (a GPU, "
         "bf16 or fp16) they compute directly either way")})
     checkpoint_every: int = bounded(500, min=1)
     sample_every: int = bounded(500, min=0)
