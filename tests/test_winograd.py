@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import threading
 
 import pytest
 import torch
@@ -308,3 +309,14 @@ def test_workspaces_are_kept_per_shape_and_only_the_most_recent_ones():
         transforms.workspace(0, (36, 5 + i, 2), like)
     assert len(transforms._workspaces) == transforms.kept
     assert (0, 36 * 4 * 2, like.dtype, like.device) not in transforms._workspaces  # the least recently used went
+
+
+def test_each_thread_has_workspaces_of_its_own():
+    transforms = winograd._Transforms()
+    like = torch.zeros(1)
+    mine = transforms.workspace(0, (36, 4, 2), like).data_ptr()
+    theirs = []
+    thread = threading.Thread(target=lambda: theirs.append(transforms.workspace(0, (36, 4, 2), like).data_ptr()))
+    thread.start()
+    thread.join()
+    assert theirs and theirs[0] != mine and transforms.workspace(0, (36, 4, 2), like).data_ptr() == mine

@@ -40,6 +40,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+import threading
 import typing
 from fractions import Fraction
 from pathlib import Path
@@ -282,7 +283,13 @@ class _Transforms:
         self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
         self.failure: str | None = None
         self._kernels: _Kernels | None = None
-        self._workspaces: collections.OrderedDict[tuple, torch.Tensor] = collections.OrderedDict()
+        self._local = threading.local()  # workspaces per thread: two threads never share one
+
+    @property
+    def _workspaces(self) -> collections.OrderedDict[tuple, torch.Tensor]:
+        if not hasattr(self._local, "workspaces"):
+            self._local.workspaces = collections.OrderedDict()
+        return self._local.workspaces
 
     def workspace(self, slot: int, shape: tuple[int, ...], like: torch.Tensor,
                   capacity: int | None = None) -> torch.Tensor:
