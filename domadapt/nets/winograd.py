@@ -172,8 +172,12 @@ def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tens
     """The adjoint of :func:`filter_transform`: the gradient ``(K, C, 3, 3)`` of the filters from ``du (36, K,
     C)``, in the memory format of ``like``."""
     k, c = du.shape[1:]
-    dw = (du.reshape(TILE * TILE, k * c).t() @ _filter_matrix(du.dtype, du.device)).view(k, c, 3, 3)
-    return dw.contiguous(memory_format=_memory_format(_is_channels_last(like)))
+    # (G (x) G)^T du as a (9, K C) product, read along du's rows (the (K C, 36) x (36, 9) form is 4-7x slower in
+    # MKL), then laid out as the filters are
+    dw = torch.mm(_filter_matrix(du.dtype, du.device).t(), du.reshape(TILE * TILE, k * c))
+    out = torch.empty((k, c, 3, 3), dtype=du.dtype, device=du.device,
+                      memory_format=_memory_format(_is_channels_last(like)))
+    return out.copy_(dw.t().view(k, c, 3, 3))
 
 
 _SOURCE = Path(__file__).with_name("winograd_kernels.c")
@@ -271,9 +275,10 @@ class _Transforms:
     """The compiled tile transforms (:func:`build_kernels`, on first use), or ``None`` where compiling fails (no C
     compiler, for example) and the eager ones above compute the same, slower; and the workspaces.
 
-    The transforms and matrix products write the tiles, their products and the gradients of both (each 2.25
-    times an activation's size) into four workspaces per shape, kept from call to call; only the convolution's
-    output and input gradient are new tensors (see docs/hardware.md for the step's peak memory).
+    The compiled path writes the tiles, the transformed filters, the products and the gradients of each (the
+    tile-sized ones 2.25 times an activation, or a part of at most :attr:`chunk_bytes`) into six workspace slots,
+    kept from call to call; only the convolution's output and its input and filter gradients are new tensors (see
+    docs/hardware.md for the step's peak memory). The eager path keeps its products in two of them.
     """
 
     kept = 24  # workspaces kept: the most recently used
