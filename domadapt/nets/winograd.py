@@ -35,6 +35,7 @@ import ctypes
 import functools
 import hashlib
 import logging
+import math
 import os
 import platform
 import shutil
@@ -183,10 +184,10 @@ def filter_transform_adjoint(du: torch.Tensor, like: torch.Tensor) -> torch.Tens
 _SOURCE = Path(__file__).with_name("winograd_kernels.c")
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
 _ARGTYPES = {  # the kernels' C signatures (winograd_kernels.c): pointers, sizes and strides, then the threads
-    "wg_input_transform": [_PTR] + [_I64] * 14 + [_PTR, ctypes.c_int],
-    "wg_input_transform_adjoint": [_PTR] + [_I64] * 10 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
-    "wg_output_transform": [_PTR, _PTR] + [_I64] * 8 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
-    "wg_output_transform_adjoint": [_PTR] + [_I64] * 12 + [_PTR, ctypes.c_int],
+    "wg_input_transform": [_PTR] + [_I64] * 13 + [_PTR, ctypes.c_int],
+    "wg_input_transform_adjoint": [_PTR] + [_I64] * 9 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform": [_PTR, _PTR] + [_I64] * 7 + [_PTR] + [_I64] * 4 + [ctypes.c_int],
+    "wg_output_transform_adjoint": [_PTR] + [_I64] * 11 + [_PTR, ctypes.c_int],
 }
 
 
@@ -251,22 +252,22 @@ class _Kernels:
         self.dll = dll
 
     def input_transform(self, x, ph, pw, th, tw, row0, rows, v):
-        self.dll.wg_input_transform(x.data_ptr(), *x.shape, *x.stride(), ph, pw, th, tw, row0, rows, v.data_ptr(),
+        self.dll.wg_input_transform(x.data_ptr(), *x.shape[1:], *x.stride(), ph, pw, th, tw, row0, rows, v.data_ptr(),
                                     torch.get_num_threads())
         return v
 
     def input_transform_adjoint(self, dv, ph, pw, th, tw, row0, rows, dx):
-        self.dll.wg_input_transform_adjoint(dv.data_ptr(), *dx.shape, ph, pw, th, tw, row0, rows, dx.data_ptr(),
+        self.dll.wg_input_transform_adjoint(dv.data_ptr(), *dx.shape[1:], ph, pw, th, tw, row0, rows, dx.data_ptr(),
                                             *dx.stride(), torch.get_num_threads())
         return dx
 
     def output_transform(self, m, bias, th, tw, row0, rows, y):
-        self.dll.wg_output_transform(m.data_ptr(), None if bias is None else bias.data_ptr(), *y.shape, th, tw,
+        self.dll.wg_output_transform(m.data_ptr(), None if bias is None else bias.data_ptr(), *y.shape[1:], th, tw,
                                      row0, rows, y.data_ptr(), *y.stride(), torch.get_num_threads())
         return y
 
     def output_transform_adjoint(self, dy, th, tw, row0, rows, dm):
-        self.dll.wg_output_transform_adjoint(dy.data_ptr(), *dy.shape, *dy.stride(), th, tw, row0, rows,
+        self.dll.wg_output_transform_adjoint(dy.data_ptr(), *dy.shape[1:], *dy.stride(), th, tw, row0, rows,
                                              dm.data_ptr(), torch.get_num_threads())
         return dm
 
@@ -302,9 +303,7 @@ class _Transforms:
         of ``capacity`` elements (default: the shape's), one buffer per slot and capacity, the :attr:`kept` most
         recently used kept (a run's convolutions come in a few shapes; an evaluation at many image sizes would
         otherwise keep one per size)."""
-        numel = 1
-        for d in shape:
-            numel *= d
+        numel = math.prod(shape)
         capacity = numel if capacity is None else capacity
         key = (slot, capacity, like.dtype, like.device)
         buf = self._workspaces.get(key)
@@ -389,6 +388,17 @@ class _WinogradFunction(torch.autograd.Function):
         return dx, dw, db
 
 
+def _parts(total: int, step: int) -> list[tuple[int, int]]:
+    """``(row0, rows)`` of each part of ``total`` tile rows taken ``step`` at a time (the last may be shorter)."""
+    return [(row0, min(step, total - row0)) for row0 in range(0, total, step)]
+
+
+def _tiles(slot: int, rows: int, step: int, tw: int, channels: int, like: torch.Tensor) -> torch.Tensor:
+    """Workspace ``slot`` as the (36, rows tw, channels) tiles of a part, in the buffer of a whole part (``step``
+    rows), which every part of the convolution reuses."""
+    return _TRANSFORMS.workspace(slot, (TILE * TILE, rows * tw, channels), like, TILE * TILE * step * tw * channels)
+
+
 class _CompiledWinogradFunction(torch.autograd.Function):
     """The 3 x 3 convolution of ``x (N, C, H, W)`` with zero padding ``(ph, pw)`` by the compiled transforms, which
     read the padding as zeros and cut partial blocks at the edges: no padded or cropped copies. The tiles go
@@ -407,12 +417,9 @@ class _CompiledWinogradFunction(torch.autograd.Function):
         u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
         bias = None if b is None else b.contiguous()
         y = torch.empty((n, k, ho, wo), dtype=x.dtype, memory_format=_memory_format(cl))
-        cap_c, cap_k = TILE * TILE * step * tw * c, TILE * TILE * step * tw * k  # a whole part's workspace
-        for row0 in range(0, total, step):
-            rows = min(step, total - row0)
-            v = _TRANSFORMS.workspace(2, (TILE * TILE, rows * tw, c), x, cap_c)
-            v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, v)
-            m = torch.bmm(v, u, out=_TRANSFORMS.workspace(0, (TILE * TILE, rows * tw, k), x, cap_k))
+        for row0, rows in _parts(total, step):
+            v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, _tiles(2, rows, step, tw, c, x))
+            m = torch.bmm(v, u, out=_tiles(0, rows, step, tw, k, x))
             kernels.output_transform(m, bias, th, tw, row0, rows, y)
         ctx.save_for_backward(x, w)
         ctx.geometry = (ph, pw, th, tw, cl, step)
@@ -430,18 +437,13 @@ class _CompiledWinogradFunction(torch.autograd.Function):
         if want_dx:
             u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
             dx = torch.empty(x.shape, dtype=x.dtype, memory_format=_memory_format(cl)).zero_()
-        cap_c, cap_k = TILE * TILE * step * tw * c, TILE * TILE * step * tw * k
-        for row0 in range(0, total, step) if want_dx or want_dw else ():
-            rows = min(step, total - row0)
-            dm = _TRANSFORMS.workspace(3, (TILE * TILE, rows * tw, k), x, cap_k)
-            dm = kernels.output_transform_adjoint(dy, th, tw, row0, rows, dm)
+        for row0, rows in _parts(total, step) if want_dx or want_dw else ():
+            dm = kernels.output_transform_adjoint(dy, th, tw, row0, rows, _tiles(3, rows, step, tw, k, x))
             if want_dx:
-                dv = _TRANSFORMS.workspace(1, (TILE * TILE, rows * tw, c), x, cap_c)
-                dv = torch.bmm(dm, u.transpose(1, 2), out=dv)
+                dv = torch.bmm(dm, u.transpose(1, 2), out=_tiles(1, rows, step, tw, c, x))
                 kernels.input_transform_adjoint(dv, ph, pw, th, tw, row0, rows, dx)
             if want_dw:  # the tiles of x again
-                v = _TRANSFORMS.workspace(2, (TILE * TILE, rows * tw, c), x, cap_c)
-                v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, v)
+                v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, _tiles(2, rows, step, tw, c, x))
                 if du is None:
                     du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
                 else:
@@ -456,8 +458,8 @@ class _CompiledWinogradFunction(torch.autograd.Function):
 def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None,
                     padding: int | tuple[int, int] = 0) -> torch.Tensor:
     """``F.conv2d(x, weight, bias, padding=padding)`` for 3 x 3 filters by Winograd's F(4 x 4, 3 x 3): any
-    height and width (the input is zero-padded on the bottom and right to whole 4 x 4 output blocks, and the
-    output cropped), zero padding of any size, float tensors of one dtype.
+    height and width (partial 4 x 4 output blocks at the bottom and right edges), zero padding of any size, float
+    tensors of one dtype.
 
     Raises:
         ValueError: on a filter that is not 3 x 3, or channel counts that do not match.

@@ -83,10 +83,9 @@ static inline int inside(i64 r0, i64 c0, int rows, int cols, i64 h, i64 w) {
 /* v (36, P, C) = B^T d B of every 6 x 6 tile (stride 4) of x (N, C, h, w) zero-padded by ph rows above and pw
  * columns left (and as many as the th x tw tiles need below and right): tile (t, u) starts at row 4 t - ph and
  * column 4 u - pw. */
-void wg_input_transform(const float *x, i64 n, i64 c, i64 h, i64 w, i64 sn, i64 sc, i64 sh, i64 sw, i64 ph, i64 pw,
+void wg_input_transform(const float *x, i64 c, i64 h, i64 w, i64 sn, i64 sc, i64 sh, i64 sw, i64 ph, i64 pw,
                         i64 th, i64 tw, i64 row0, i64 rows, float *v, int threads) {
     const i64 tiles = rows * tw;
-    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float buf[36 * CB], tmp[36 * CB];
@@ -125,10 +124,9 @@ void wg_input_transform(const float *x, i64 n, i64 c, i64 h, i64 w, i64 sn, i64 
 
 /* dx (N, C, h, w) += B dV B^T of every tile, the overlapping tiles summed, the padding dropped. Tile rows of one
  * parity do not overlap (4 rows apart, 6 rows tall), so each parity's rows run in parallel, a row's tiles in order. */
-void wg_input_transform_adjoint(const float *dv, i64 n, i64 c, i64 h, i64 w, i64 ph, i64 pw, i64 th, i64 tw,
+void wg_input_transform_adjoint(const float *dv, i64 c, i64 h, i64 w, i64 ph, i64 pw, i64 th, i64 tw,
                                 i64 row0, i64 rows, float *dx, i64 sn, i64 sc, i64 sh, i64 sw, int threads) {
     const i64 tiles = rows * tw, half = (rows + 1) / 2;
-    (void)n;
 #pragma omp parallel num_threads(threads)
     for (int parity = 0; parity < 2; parity++) {
 #pragma omp for schedule(static)
@@ -182,15 +180,14 @@ void wg_input_transform_adjoint(const float *dv, i64 n, i64 c, i64 h, i64 w, i64
 
 /* y (N, K, ho, wo) = A^T M A of the products m (36, P, K), plus bias (NULL: none); block (t, u) is rows 4 t to
  * 4 t + 3 and columns 4 u to 4 u + 3, cut at the output's edge. */
-void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho, i64 wo, i64 th, i64 tw, i64 row0,
+void wg_output_transform(const float *m, const float *bias, i64 k, i64 ho, i64 wo, i64 th, i64 tw, i64 row0,
                          i64 rows, float *y, i64 sn, i64 sk, i64 sh, i64 sw, int threads) {
     const i64 tiles = rows * tw;
-    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float tmp[24 * CB], out[16 * CB];
         const i64 row = row0 + p / tw, img = row / th, r0 = 4 * (row % th), c0 = 4 * (p % tw);
-        const int rows = min_int(4, ho - r0), cols = min_int(4, wo - c0);
+        const int brows = min_int(4, ho - r0), bcols = min_int(4, wo - c0);
         float *base = y + img * sn + r0 * sh + c0 * sw;
         for (i64 k0 = 0; k0 < k; k0 += CB) {
             const int kb = min_int(CB, k - k0);
@@ -207,8 +204,8 @@ void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho
                 at4(o, g, kb);
             }
             if (sk == 1) {
-                for (int r = 0; r < rows; r++)
-                    for (int s = 0; s < cols; s++) {
+                for (int r = 0; r < brows; r++)
+                    for (int s = 0; s < bcols; s++) {
                         float *dst = base + r * sh + s * sw + k0;
                         const float *src = out + (r * 4 + s) * CB;
                         if (bias) {
@@ -222,8 +219,8 @@ void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho
             } else { /* channel by channel: along the rows of a contiguous (N, K, H, W) output */
                 for (int q = 0; q < kb; q++) {
                     const float add = bias ? bias[k0 + q] : 0.0f;
-                    for (int r = 0; r < rows; r++)
-                        for (int s = 0; s < cols; s++)
+                    for (int r = 0; r < brows; r++)
+                        for (int s = 0; s < bcols; s++)
                             base[(k0 + q) * sk + r * sh + s * sw] = out[(r * 4 + s) * CB + q] + add;
                 }
             }
@@ -232,15 +229,15 @@ void wg_output_transform(const float *m, const float *bias, i64 n, i64 k, i64 ho
 }
 
 /* dm (36, P, K) = A dY A^T of every 4 x 4 block of dy (N, K, ho, wo), zeros past the output's edge. */
-void wg_output_transform_adjoint(const float *dy, i64 n, i64 k, i64 ho, i64 wo, i64 sn, i64 sk, i64 sh, i64 sw,
+void wg_output_transform_adjoint(const float *dy, i64 k, i64 ho, i64 wo, i64 sn, i64 sk, i64 sh, i64 sw,
                                  i64 th, i64 tw, i64 row0, i64 rows, float *dm, int threads) {
     const i64 tiles = rows * tw;
-    (void)n;
 #pragma omp parallel for num_threads(threads) schedule(static)
     for (i64 p = 0; p < tiles; p++) {
         float buf[16 * CB], tmp[24 * CB];
         const i64 row = row0 + p / tw, img = row / th, r0 = 4 * (row % th), c0 = 4 * (p % tw);
-        const int rows = min_int(4, ho - r0), cols = min_int(4, wo - c0), direct = rows == 4 && cols == 4 && sk == 1;
+        const int brows = min_int(4, ho - r0), bcols = min_int(4, wo - c0);
+        const int direct = brows == 4 && bcols == 4 && sk == 1;
         const float *base = dy + img * sn + r0 * sh + c0 * sw;
         for (i64 k0 = 0; k0 < k; k0 += CB) {
             const int kb = min_int(CB, k - k0);
@@ -250,7 +247,7 @@ void wg_output_transform_adjoint(const float *dy, i64 n, i64 k, i64 ho, i64 wo, 
                 for (int q = 0; q < kb; q++)
                     for (int r = 0; r < 4; r++)
                         for (int s = 0; s < 4; s++)
-                            buf[(r * 4 + s) * CB + q] = r < rows && s < cols ? base[(k0 + q) * sk + r * sh + s * sw]
+                            buf[(r * 4 + s) * CB + q] = r < brows && s < bcols ? base[(k0 + q) * sk + r * sh + s * sw]
                                                                               : 0.0f;
             }
             for (int s = 0; s < 4; s++) {
