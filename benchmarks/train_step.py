@@ -5,8 +5,9 @@ released: fp32 eager, contiguous, plus the released MDII code's extra forward pa
     in the loss with weight 0 so their backward runs too); M still sees A and B in one batch, unlike that code.
 fast: bf16 autocast where the CPU has native bf16 (CUDA: AMP), the layout train.channels_last: auto measures
     (channels_last or contiguous, whichever runs the generator update faster here), only the passes the losses read.
-fast_ckpt_convs / fast_ckpt_blocks / fast_ckpt_nets: fast plus activation checkpointing (method.checkpoint:
-    convs / blocks / nets); their FLOP counts include the recomputed forward passes (convs recomputes none).
+fast_ckpt_norms / _convs / _blocks / _nets: fast plus activation checkpointing (method.checkpoint:
+    norms / convs / blocks / nets); their FLOP counts include the recomputed forward passes (norms and convs
+    recompute none).
 Both: the paper's losses and the trainer's step (G update with D frozen, then D update, Adam). Inputs are random
 tensors in [-1, 1]. Each (size, mode) runs in a fresh subprocess, so its ru_maxrss is its own. See README.md.
 --released-code PATH also times the released MDII code itself in the same run (benchmarks/released_mdii.py).
@@ -34,8 +35,8 @@ PAPER_LOSSES = {"adversarial": {"weight": 1.0, "mode": "lsgan"}, "cycle": {"weig
 # Quoted in the issue for the released MDII code at 128x128, batch 1, fp32, on this machine: NOT measured here.
 REFERENCE = {"s_per_step": 7.0, "pairs_per_s": 0.14, "gflop_per_step": 791.0, "peak_gb": 4.7}
 # method.checkpoint of each mode
-CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_convs": "convs", "fast_ckpt_blocks": "blocks",
-              "fast_ckpt_nets": "nets"}
+CHECKPOINT = {"released": "none", "fast": "none", "fast_ckpt_norms": "norms", "fast_ckpt_convs": "convs",
+              "fast_ckpt_blocks": "blocks", "fast_ckpt_nets": "nets"}
 TARGET = {"pairs_per_s": 3 * REFERENCE["pairs_per_s"], "peak_gb": 1.5}
 # --isa LEVEL: the environment that limits every library's instructions to LEVEL, read at their start-up
 ISA_ENV = {"avx2": {"ONEDNN_MAX_CPU_ISA": "AVX2", "ATEN_CPU_CAPABILITY": "avx2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"},
@@ -538,7 +539,8 @@ def main(argv=None):
                          "section); no options = full-size nets (ngf=nef=ndf=64, 9+9 blocks, 3-layer D); default: "
                          f"{' '.join(DEFAULT_SIZES)}")
     ap.add_argument("--modes", nargs="+", default=list(CHECKPOINT), choices=list(CHECKPOINT),
-                    help="fast_ckpt_convs / _blocks / _nets = fast + method.checkpoint: convs / blocks / nets")
+                    help="fast_ckpt_norms / _convs / _blocks / _nets = fast + method.checkpoint: norms / convs / "
+                         "blocks / nets")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default 5 at size >= 64, else 10)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--device", default="auto", choices=["cpu", "cuda", "auto"])

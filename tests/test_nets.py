@@ -341,7 +341,9 @@ def test_set_checkpointing_levels_and_bad_level():
     assert not any(b.checkpoint for b in m.modules() if isinstance(b, ResnetBlock))
     assert set_checkpointing(m, "convs") == 3
     assert all(b.checkpoint == "convs" for b in m.modules() if isinstance(b, ResnetBlock))
-    with pytest.raises(ValueError, match="'layers'.*none, convs, blocks, nets"):
+    assert set_checkpointing(m, "norms") == 3
+    assert all(b.checkpoint == "norms" for b in m.modules() if isinstance(b, ResnetBlock))
+    with pytest.raises(ValueError, match="'layers'.*none, norms, convs, blocks, nets"):
         set_checkpointing(m, "layers")
 
 

@@ -342,8 +342,8 @@ def test_ddp_averages_gradients_like_one_process_with_the_whole_batch(tmp_path):
             assert (grads[n] - p.grad).abs().max() <= 1e-4 * scale, n
 
 
-@pytest.mark.parametrize("level,channels_last", [("convs", False), ("convs", True), ("blocks", False),
-                                                  ("nets", False)])
+@pytest.mark.parametrize("level,channels_last", [("norms", False), ("norms", True), ("convs", False),
+                                                  ("convs", True), ("blocks", False), ("nets", False)])
 def test_activation_checkpointing_computes_the_same_step(level, channels_last):
     def grads(checkpoint: str):
         data = tiny_recipe_data()
@@ -359,8 +359,13 @@ def test_activation_checkpointing_computes_the_same_step(level, channels_last):
     total_ref, ref = grads("none")
     total_ck, ck = grads(level)
     assert total_ck == pytest.approx(total_ref, rel=1e-6)
+    scale = max(float(g.abs().max()) for g in ref.values())
     for n in ref:
-        assert torch.allclose(ck[n], ref[n], rtol=1e-4, atol=1e-7), n
+        if level == "norms":  # other rounding (the norms' gradients from their outputs), and a conv bias before an
+            # instance norm has a gradient of zero but for rounding: within 1e-5 of the largest gradient
+            assert float((ck[n] - ref[n]).abs().max()) <= 1e-5 * scale, n
+        else:
+            assert torch.allclose(ck[n], ref[n], rtol=1e-4, atol=1e-7), n
 
 
 def test_checkpointing_nets_keeps_fewer_tensors_for_backward():
@@ -379,13 +384,13 @@ def test_checkpointing_nets_keeps_fewer_tensors_for_backward():
             gen(x_a, x_b)
         return sum(storages.values())
 
-    none, convs, blocks, nets = (saved_bytes(level) for level in ("none", "convs", "blocks", "nets"))
-    assert nets < blocks < convs < none
+    none, norms, convs, blocks, nets = (saved_bytes(level) for level in ("none", "norms", "convs", "blocks", "nets"))
+    assert nets < blocks < norms < convs < none
 
 
 def test_checkpointing_convs_recomputes_no_convolution():
-    """``convs`` keeps the convolutions' outputs: its forward and backward do the FLOPs of no checkpointing, while
-    ``blocks`` recomputes each block's convolutions."""
+    """``convs`` keeps the convolutions' outputs and ``norms`` their inputs' sources: their forward and backward do
+    the FLOPs of no checkpointing, while ``blocks`` recomputes each block's convolutions."""
     from torch.utils.flop_counter import FlopCounterMode
 
     def flops(checkpoint: str) -> int:
@@ -396,8 +401,8 @@ def test_checkpointing_convs_recomputes_no_convolution():
             gen(x_a, x_b)[0].backward()
         return counter.get_total_flops()
 
-    none, convs, blocks = (flops(level) for level in ("none", "convs", "blocks"))
-    assert convs == none < blocks
+    none, norms, convs, blocks = (flops(level) for level in ("none", "norms", "convs", "blocks"))
+    assert norms == convs == none < blocks
 
 
 def test_learning_rate_is_constant_then_decays_linearly_like_cyclegan():

@@ -25,6 +25,9 @@ import torch
 import torch.utils.checkpoint
 from torch import nn
 
+from domadapt.nets.residual import lean_form, lean_residual
+from domadapt.nets.winograd import WinogradConv2d
+
 NORM_KINDS = ("instance", "batch", "none")
 PADDING_TYPES = ("reflect", "replicate", "zero")
 INIT_TYPES = ("normal", "xavier", "kaiming", "orthogonal")
@@ -178,11 +181,18 @@ class ResnetBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Return ``x + conv_block(x)``."""
-        return x + checkpointed(self.conv_block, self.checkpoint, x)
+        level = self.checkpoint
+        if level == "norms":
+            form = lean_form(self.conv_block)
+            if form is not None:
+                return lean_residual(form, x) if torch.is_grad_enabled() else x + self.conv_block(x)
+            # another form (batch norm, say): no convolution twice where convs can keep them (direct ones)
+            level = "blocks" if any(isinstance(m, WinogradConv2d) for m in self.conv_block) else "convs"
+        return x + checkpointed(self.conv_block, level, x)
 
 
 # The recipe type of a method's ``checkpoint`` option; ``true`` / ``false`` (the older form) mean blocks / none.
-CheckpointLevel = Union[Literal["none", "convs", "blocks", "nets"], bool]
+CheckpointLevel = Union[Literal["none", "norms", "convs", "blocks", "nets"], bool]
 CHECKPOINT_LEVELS = typing.get_args(typing.get_args(CheckpointLevel)[0])
 
 
@@ -246,10 +256,13 @@ def checkpointed(fn: Callable[..., torch.Tensor], enabled: bool | str, *args: to
 def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
     """Choose what ``net`` recomputes in the backward pass instead of storing (activation checkpointing).
 
-    Levels: ``"none"``; ``"convs"``, each :class:`ResnetBlock` keeps its input and its two convolutions' outputs
-    and recomputes its pads, norms and ReLUs (no convolution runs twice; about 40 % less of the blocks'
-    activation memory); ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more forward pass of
-    the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant model keeps
+    Levels: ``"none"``; ``"norms"``, each :class:`ResnetBlock` keeps its input and its first norm's output and
+    recomputes its pads and ReLUs (no convolution runs twice; :mod:`domadapt.nets.residual`; blocks of another
+    form than pad-conv-instance norm-ReLU-pad-conv-instance norm keep ``"convs"``, or ``"blocks"`` where their
+    convolutions are Winograd's); ``"convs"``, each :class:`ResnetBlock` keeps its input and its two
+    convolutions' outputs and recomputes its pads, norms and ReLUs (no convolution runs twice; about 40 % less of
+    the blocks' activation memory); ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more
+    forward pass of the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant model keeps
     only its input, so a net's stems and up-sampling layers are recomputed too and at most one net's block inputs
     are held at a time during the backward pass (a second extra forward pass of the blocks). ``True`` and
     ``False`` mean ``"blocks"`` and ``"none"``. The numbers computed are the same at every level.
@@ -267,7 +280,7 @@ def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
     blocks = 0
     for module in net.modules():
         if isinstance(module, ResnetBlock):
-            module.checkpoint = "convs" if level == "convs" else level != "none"
+            module.checkpoint = level if level in ("norms", "convs") else level != "none"
             blocks += 1
         elif hasattr(module, "checkpoint_net"):
             module.checkpoint_net = level == "nets"

@@ -52,7 +52,7 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = ["CONVOLUTIONS", "Convolution", "WinogradConv2d", "compiled_transforms", "computes_winograd",
-           "set_convolution", "winograd_conv2d"]
+           "set_convolution", "winograd_conv2d", "winograd_conv2d_backward"]
 
 log = logging.getLogger(__name__)
 
@@ -408,21 +408,18 @@ class _CompiledWinogradFunction(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, w, b, ph, pw, kernels):
-        n, c, h, wd = x.shape
+        n, c = x.shape[:2]
         k = w.shape[0]
-        ho, wo = h + 2 * ph - 2, wd + 2 * pw - 2
-        th, tw = -(-ho // OUT), -(-wo // OUT)
-        cl, total = _is_channels_last(x), n * th
-        step = _TRANSFORMS.rows_per_chunk(total, tw, max(c, k))
+        ho, wo, th, tw, step = _geometry(x, k, ph, pw)
         u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
         bias = None if b is None else b.contiguous()
-        y = torch.empty((n, k, ho, wo), dtype=x.dtype, memory_format=_memory_format(cl))
-        for row0, rows in _parts(total, step):
+        y = torch.empty((n, k, ho, wo), dtype=x.dtype, memory_format=_memory_format(_is_channels_last(x)))
+        for row0, rows in _parts(n * th, step):
             v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, _tiles(2, rows, step, tw, c, x))
             m = torch.bmm(v, u, out=_tiles(0, rows, step, tw, k, x))
             kernels.output_transform(m, bias, th, tw, row0, rows, y)
         ctx.save_for_backward(x, w)
-        ctx.geometry = (ph, pw, th, tw, cl, step)
+        ctx.padding = (ph, pw)
         ctx.kernels, ctx.has_bias = kernels, b is not None
         return y
 
@@ -430,29 +427,43 @@ class _CompiledWinogradFunction(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx, dy):
         x, w = ctx.saved_tensors
-        ph, pw, th, tw, cl, step = ctx.geometry
-        kernels, (k, c), total = ctx.kernels, w.shape[:2], x.shape[0] * th
-        want_dx, want_dw = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        dx = dw = db = du = u = None
-        if want_dx:
-            u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
-            dx = torch.empty(x.shape, dtype=x.dtype, memory_format=_memory_format(cl)).zero_()
-        for row0, rows in _parts(total, step) if want_dx or want_dw else ():
-            dm = kernels.output_transform_adjoint(dy, th, tw, row0, rows, _tiles(3, rows, step, tw, k, x))
-            if want_dx:
-                dv = torch.bmm(dm, u.transpose(1, 2), out=_tiles(1, rows, step, tw, c, x))
-                kernels.input_transform_adjoint(dv, ph, pw, th, tw, row0, rows, dx)
-            if want_dw:  # the tiles of x again
-                v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, _tiles(2, rows, step, tw, c, x))
-                if du is None:
-                    du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
-                else:
-                    du.baddbmm_(dm.transpose(1, 2), v)
-        if want_dw:
-            dw = filter_transform_adjoint(du, w)
-        if ctx.has_bias and ctx.needs_input_grad[2]:
-            db = dy.sum((0, 2, 3))
+        dx, dw = _compiled_backward(ctx.kernels, dy, x, w, *ctx.padding, *ctx.needs_input_grad[:2])
+        db = dy.sum((0, 2, 3)) if ctx.has_bias and ctx.needs_input_grad[2] else None
         return dx, dw, db, None, None, None
+
+
+def _geometry(x: torch.Tensor, k: int, ph: int, pw: int) -> tuple[int, int, int, int, int]:
+    """The output's height and width, the tile rows and columns, and the tile rows per part of the compiled
+    transforms' convolution of ``x`` to ``k`` channels with zero padding ``(ph, pw)``."""
+    n, c, h, wd = x.shape
+    ho, wo = h + 2 * ph - 2, wd + 2 * pw - 2
+    th, tw = -(-ho // OUT), -(-wo // OUT)
+    return ho, wo, th, tw, _TRANSFORMS.rows_per_chunk(n * th, tw, max(c, k))
+
+
+def _compiled_backward(kernels: _Kernels, dy: torch.Tensor, x: torch.Tensor, w: torch.Tensor, ph: int, pw: int,
+                       want_dx: bool, want_dw: bool) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+    """The input and filter gradients (``None`` where not wanted) of the compiled transforms' convolution."""
+    (k, c), n = w.shape[:2], x.shape[0]
+    _, _, th, tw, step = _geometry(x, k, ph, pw)
+    dx = dw = du = u = None
+    if want_dx:
+        u = filter_transform(w, out=_TRANSFORMS.workspace(4, (TILE * TILE, k * c), x))
+        dx = torch.empty(x.shape, dtype=x.dtype, memory_format=_memory_format(_is_channels_last(x))).zero_()
+    for row0, rows in _parts(n * th, step) if want_dx or want_dw else ():
+        dm = kernels.output_transform_adjoint(dy, th, tw, row0, rows, _tiles(3, rows, step, tw, k, x))
+        if want_dx:
+            dv = torch.bmm(dm, u.transpose(1, 2), out=_tiles(1, rows, step, tw, c, x))
+            kernels.input_transform_adjoint(dv, ph, pw, th, tw, row0, rows, dx)
+        if want_dw:  # the tiles of x again
+            v = kernels.input_transform(x, ph, pw, th, tw, row0, rows, _tiles(2, rows, step, tw, c, x))
+            if du is None:
+                du = torch.bmm(dm.transpose(1, 2), v, out=_TRANSFORMS.workspace(5, (TILE * TILE, k, c), x))
+            else:
+                du.baddbmm_(dm.transpose(1, 2), v)
+    if want_dw:
+        dw = filter_transform_adjoint(du, w)
+    return dx, dw
 
 
 def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None,
@@ -483,6 +494,26 @@ def winograd_conv2d(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
         x = F.pad(x, (pw, pw + extra_w, ph, ph + extra_h)).contiguous(memory_format=fmt)
     y = _WinogradFunction.apply(x, weight, bias)
     return y[:, :, :h, :w].contiguous(memory_format=fmt) if extra_h or extra_w else y
+
+
+def winograd_conv2d_backward(dy: torch.Tensor, x: torch.Tensor, weight: torch.Tensor,
+                             padding: int | tuple[int, int] = 0,
+                             output_mask: tuple[bool, bool, bool] | list[bool] = (True, True, True)):
+    """The gradients ``(dx, dw, db)`` of ``winograd_conv2d(x, weight, bias, padding)`` for the output gradient
+    ``dy``, without a graph of the forward pass (as a backward pass that keeps its own inputs calls it); the
+    entries ``output_mask`` leaves out are ``None``. By the compiled transforms where the forward pass would use
+    them, else by the direct convolution's backward kernel (the same gradients but for rounding)."""
+    ph, pw = (padding, padding) if isinstance(padding, int) else padding
+    want_dx, want_dw, want_db = output_mask
+    kernels = _TRANSFORMS.kernels(x) if weight.dtype == x.dtype == dy.dtype else None
+    if kernels is not None:
+        dx, dw = _compiled_backward(kernels, dy, x, weight, ph, pw, want_dx, want_dw)
+    elif want_dx or want_dw:
+        dx, dw, _ = torch.ops.aten.convolution_backward(dy, x, weight, None, [1, 1], [ph, pw], [1, 1], False,
+                                                        [0, 0], 1, [want_dx, want_dw, False])
+    else:
+        dx = dw = None
+    return dx, dw, dy.sum((0, 2, 3)) if want_db else None
 
 
 def computes_winograd(algorithm: str, device_type: str, precision: str) -> bool:
