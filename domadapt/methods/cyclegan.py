@@ -74,7 +74,8 @@ class TwoWayTranslation:
 class CycleGANMethod(TwoWayTranslation, Method):
     """CycleGAN with the official ResNet generator and PatchGAN discriminator.
 
-    ``checkpoint`` (``none`` / ``blocks`` / ``nets``) is activation checkpointing as in :class:`MDIMethod`.
+    ``checkpoint`` (``none`` / ``norms`` / ``convs`` / ``blocks`` / ``nets``) is activation checkpointing as in
+    :class:`MDIMethod`.
     """
 
     Context = CycleGANContext

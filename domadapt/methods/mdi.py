@@ -95,9 +95,11 @@ class MDIMethod(Method):
         invariant_dropout: ``Dropout(0.5)`` inside each residual block of ``M``, as in the released code (whose
             ``--no_dropout`` reaches only the generators; ``M`` keeps its dropout unless ``--no_dropoutE`` is
             given, and no released command gives it). Off by default: the paper has no dropout.
-        checkpoint: activation checkpointing, the same numbers for less memory: ``none``; ``blocks`` recomputes
-            each residual block in the backward pass (one more forward pass of the blocks); ``nets`` also
-            recomputes each call of ``M`` and of the generators as a whole (see
+        checkpoint: activation checkpointing, the same numbers for less memory: ``none``; ``norms`` keeps
+            each residual block's input and first norm's output and rebuilds the rest in the backward pass (no
+            convolution twice; :mod:`domadapt.nets.residual`); ``convs`` keeps each block's convolution outputs;
+            ``blocks`` recomputes each residual block in the backward pass (one more forward pass of the blocks);
+            ``nets`` also recomputes each call of ``M`` and of the generators as a whole (see
             :func:`~domadapt.nets.set_checkpointing`).
     """
 

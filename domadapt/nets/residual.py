@@ -145,6 +145,11 @@ def _pad(x: torch.Tensor, mode: str) -> torch.Tensor:
     return x if mode == "zeros" else F.pad(x, (1, 1, 1, 1), mode=mode)
 
 
+def _relu_padded(y: torch.Tensor, mode: str) -> torch.Tensor:
+    """``pad(relu(y))`` as one new tensor: the ReLU in place on the padded copy (padding moves values only)."""
+    return torch.relu(y) if mode == "zeros" else F.pad(y, (1, 1, 1, 1), mode=mode).relu_()
+
+
 def _pad_backward(g: torch.Tensor, x: torch.Tensor, mode: str) -> torch.Tensor:
     if mode == "reflect":
         return torch.ops.aten.reflection_pad2d_backward(g, x, [1, 1, 1, 1])
@@ -188,12 +193,14 @@ class _LeanResidual(torch.autograd.Function):
     def forward(ctx, x, w1, b1, w2, b2, form: LeanForm, dropout_p: float, dtype: torch.dtype):
         eps = form.norm1.eps
         y1, s1 = _norm(_conv(form.conv1, _pad(x.to(dtype), form.pad), w1, b1), eps)
-        r = torch.relu(y1)
         kept = None
         if dropout_p > 0:
-            r = F.dropout(r, dropout_p, training=True)  # the stock block's call: the same random numbers
+            r = F.dropout(torch.relu(y1), dropout_p, training=True)  # the stock block's call: the same numbers
             kept = r > 0  # where the gradient passes the dropout and the ReLU alike
-        y2, s2 = _norm(_conv(form.conv2, _pad(r, form.pad), w2, b2), eps)
+            r = _pad(r, form.pad)
+        else:
+            r = _relu_padded(y1, form.pad)
+        y2, s2 = _norm(_conv(form.conv2, r, w2, b2), eps)
         del r
         out = y2.add_(x) if y2.dtype == x.dtype else x + y2
         ctx.save_for_backward(x, y1, out, s1, s2, w1, w2, kept)
@@ -211,16 +218,19 @@ class _LeanResidual(torch.autograd.Function):
         g = g.contiguous(memory_format=_memory_format(x))
         dc2 = _norm_backward(g.to(dtype), (out - x).to(dtype), s2, eps)
         scale = 0.0 if p >= 1 else 1.0 / (1.0 - p)  # dropout's scale of what it keeps
-        r = torch.relu(y1) if kept is None else y1.mul(kept).mul_(scale)
+        r = _relu_padded(y1, form.pad) if kept is None else _pad(y1.mul(kept).mul_(scale), form.pad)
         first = need_x or need_w1 or need_b1
-        dp2, dw2, db2 = _conv_backward(form.conv2, dc2, _pad(r, form.pad), w2, ctx.has_bias[1],
-                                       [first, need_w2, need_b2])
-        del dc2
+        dp2, dw2, db2 = _conv_backward(form.conv2, dc2, r, w2, ctx.has_bias[1], [first, need_w2, need_b2])
+        del dc2, r
         dx = dw1 = db1 = None
         if first:
-            dr = _pad_backward(dp2, r, form.pad)
-            del dp2, r
-            dy1 = dr.masked_fill_(y1 <= 0, 0) if kept is None else dr.mul_(kept).mul_(scale)
+            dr = _pad_backward(dp2, y1, form.pad)
+            del dp2
+            if kept is None:  # the ReLU's backward kernel: dr where y1 > 0, else 0
+                dy1 = torch.ops.aten.threshold_backward(dr, y1, 0)
+            else:
+                dy1 = dr.mul_(kept).mul_(scale)
+            del dr
             dc1 = _norm_backward(dy1, y1, s1, eps)
             del dy1
             xc = x.to(dtype)
