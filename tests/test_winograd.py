@@ -320,3 +320,34 @@ def test_each_thread_has_workspaces_of_its_own():
     thread.start()
     thread.join()
     assert theirs and theirs[0] != mine and transforms.workspace(0, (36, 4, 2), like).data_ptr() == mine
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_the_backward_pass_without_a_graph_equals_autograds(channels_last):
+    """``winograd_conv2d_backward`` (what a backward pass that keeps its own inputs calls): the gradients of the
+    autograd path, only those asked for; without the compiled transforms, the direct convolution's."""
+    from domadapt.nets.winograd import winograd_conv2d_backward
+
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 6, 11, 9, generator=g).contiguous(memory_format=fmt).requires_grad_()
+    w = torch.randn(5, 6, 3, 3, generator=g).requires_grad_()
+    b = torch.randn(5, generator=g).requires_grad_()
+    y = winograd_conv2d(x, w, b, 1)
+    dy = torch.randn(y.shape, generator=g)
+    want = torch.autograd.grad(y, (x, w, b), dy)
+    got = winograd_conv2d_backward(dy, x.detach(), w.detach(), 1, (True, True, True))
+    for a, e in zip(got, want):
+        assert _rel(a, e) < 1e-6
+    assert got[0].is_contiguous(memory_format=fmt)
+    only_w = winograd_conv2d_backward(dy, x.detach(), w.detach(), (1, 1), [False, True, False])
+    assert only_w[0] is None and only_w[2] is None and _rel(only_w[1], want[1]) < 1e-6
+    direct = torch.autograd.grad(F.conv2d(x, w, b, padding=1), (x, w, b), dy)
+    before = compiled_transforms()
+    try:
+        compiled_transforms(False)
+        eager = winograd_conv2d_backward(dy, x.detach(), w.detach(), 1, (True, True, True))
+    finally:
+        compiled_transforms(before)
+    for a, e in zip(eager, direct):
+        assert _rel(a, e) < 1e-6
