@@ -262,10 +262,11 @@ def set_checkpointing(net: nn.Module, level: str | bool = "blocks") -> int:
     convolutions are Winograd's); ``"convs"``, each :class:`ResnetBlock` keeps its input and its two
     convolutions' outputs and recomputes its pads, norms and ReLUs (no convolution runs twice; about 40 % less of
     the blocks' activation memory); ``"blocks"``, each :class:`ResnetBlock` keeps only its input (one more
-    forward pass of the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant model keeps
-    only its input, so a net's stems and up-sampling layers are recomputed too and at most one net's block inputs
-    are held at a time during the backward pass (a second extra forward pass of the blocks). ``True`` and
-    ``False`` mean ``"blocks"`` and ``"none"``. The numbers computed are the same at every level.
+    forward pass of the blocks); ``"nets"``, as ``"blocks"`` and in addition each call of a generator or invariant
+    model keeps only its input, so a net's stems and up-sampling layers are recomputed too and at most one net's
+    block inputs are held at a time during the backward pass (a second extra forward pass of the blocks).
+    ``True`` and ``False`` mean ``"blocks"`` and ``"none"``. The numbers computed are the same at every level
+    (at ``"norms"`` but for rounding).
 
     Returns:
         How many residual blocks recompute.
