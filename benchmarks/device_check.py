@@ -11,14 +11,17 @@ Checks:
 
 1. ``norm``: domadapt's channels_last instance norm (per-sample batch norm) against ``F.instance_norm`` on
    contiguous tensors, in fp32, outputs and input gradients, batches 1 and 3, both gradient layouts.
-2. ``precision:<name>``: a whole tiny MDI run through ``domadapt.api.fit`` (the trainer: autocast, GradScaler
+2. ``norms``: ``method.checkpoint: norms`` (a residual block keeping two maps, ``domadapt.nets.residual``)
+   against the stock block: output, input and filter gradients, in fp32 in both layouts and under autocast in
+   bf16 (and fp16 on CUDA).
+3. ``precision:<name>``: a whole tiny MDI run through ``domadapt.api.fit`` (the trainer: autocast, GradScaler
    for fp16, fused Adam, channels_last, checkpoints) for every precision the device has; the first logged step's
    losses against the fp32 channels-first run, within the test suite's stated tolerance for bf16 (5 % relative,
    0.02 absolute; the generator total and triplet terms 10 %) and the same for fp16. Later steps are not
    compared: a different rounding sends adversarial training down a different path.
-3. ``ddp``: ``torchrun`` with two processes on two GPUs (or one process on one GPU; NCCL either way; gloo on
+4. ``ddp``: ``torchrun`` with two processes on two GPUs (or one process on one GPU; NCCL either way; gloo on
    CPU) trains the tiny recipe and writes its checkpoint.
-4. ``benchmark``: ``benchmarks/train_step.py`` at 128x128x3 batch 1 (the paper's setting) and 32x32x1 batch 16,
+5. ``benchmark``: ``benchmarks/train_step.py`` at 128x128x3 batch 1 (the paper's setting) and 32x32x1 batch 16,
    ``released`` against ``fast``.
 
 Exit status 0 when every check passed, 1 otherwise.
@@ -43,7 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from domadapt.api import fit, prepare_run_dir  # noqa: E402
-from domadapt.nets import InstanceNorm2d  # noqa: E402
+from domadapt.nets import InstanceNorm2d, ResnetBlock, set_checkpointing  # noqa: E402
 from domadapt.recipe import parse_recipe  # noqa: E402
 from domadapt.testing import tiny_recipe_data  # noqa: E402
 from domadapt.hardware import cpu_summary  # noqa: E402
@@ -78,6 +81,40 @@ def check_norm(device: torch.device) -> None:
             worst = max(worst, rel(out, ref), rel(cl_x.grad, ref_x.grad))
     report("norm", worst < 1e-4, f"channels_last instance norm vs F.instance_norm, worst relative error "
                                  f"{worst:.2e} over outputs and input gradients (tolerance 1e-4)")
+
+
+def check_lean_blocks(device: torch.device) -> None:
+    """``method.checkpoint: norms`` on the device: a residual block's output and the gradients of its input and
+    filters against the stock block's, in fp32 in both layouts and under each autocast dtype of the device."""
+    import copy
+
+    g = torch.Generator().manual_seed(0)
+    stock = ResnetBlock(16).to(device)
+    lean = copy.deepcopy(stock)
+    set_checkpointing(lean, "norms")
+    x = torch.randn(2, 16, 12, 12, generator=g).to(device)
+    up = torch.randn(2, 16, 12, 12, generator=g).to(device)
+    dtypes = [None, torch.bfloat16] + ([torch.float16] if device.type == "cuda" else [])
+    worst = {}
+    for fmt in (torch.contiguous_format, torch.channels_last):
+        for dtype in dtypes:
+            got = []
+            for net in (stock, lean):
+                net.zero_grad(set_to_none=True)
+                xi = x.clone(memory_format=fmt).requires_grad_(True)
+                with torch.autocast(device.type, dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+                    y = net(xi)
+                y.float().backward(up)
+                filters = [m.weight.grad for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+                got.append([y, xi.grad, *filters])
+            name = "fp32" if dtype is None else str(dtype).replace("torch.", "")
+            err = max(rel(a, b) for a, b in zip(got[1], got[0]))
+            worst[name] = max(worst.get(name, 0.0), err)
+    bounds = {"fp32": 1e-5, "bfloat16": 3e-2, "float16": 5e-3}
+    ok = all(err < bounds[name] for name, err in worst.items())
+    report("norms", ok, "residual block with two maps kept vs the stock block, worst relative error (output, input "
+                        "and filter gradients, both layouts): " + ", ".join(
+                            f"{name} {err:.2e} (tolerance {bounds[name]:g})" for name, err in worst.items()))
 
 
 def _tiny(device: torch.device, precision: str, channels_last: bool) -> dict:
@@ -228,7 +265,8 @@ def main() -> int:
           f"cudnn {torch.backends.cudnn.version() if device.type == 'cuda' else '-'}", flush=True)
     with tempfile.TemporaryDirectory(prefix="domadapt_device_check_") as tmp:
         work = Path(tmp)
-        checks = {"norm": lambda: check_norm(device), "precision": lambda: check_precisions(device, work),
+        checks = {"norm": lambda: check_norm(device), "norms": lambda: check_lean_blocks(device),
+                  "precision": lambda: check_precisions(device, work),
                   "ddp": lambda: check_ddp(device, work), "fdn": lambda: check_fdn(device, work),
                   "resume": lambda: check_resume(device, work)}
         for check_name, check in checks.items():

@@ -29,6 +29,18 @@ def test_norm_check_passes_for_domadapts_norm_and_catches_the_stock_batch1_bug(d
     assert device_check.RESULTS[-1][1] is False
 
 
+def test_norms_check_passes_and_catches_a_wrong_norm_gradient(device_check, monkeypatch):
+    from domadapt.nets import residual
+
+    device_check.check_lean_blocks(torch.device("cpu"))
+    assert [ok for _, ok, _ in device_check.RESULTS] == [True], device_check.RESULTS
+    assert "fp32" in device_check.RESULTS[0][2] and "bfloat16" in device_check.RESULTS[0][2]
+    real = residual._norm_backward
+    monkeypatch.setattr(residual, "_norm_backward", lambda g, y, s, eps: real(g, y, s, eps).mul_(1.01))
+    device_check.check_lean_blocks(torch.device("cpu"))
+    assert device_check.RESULTS[-1][1] is False
+
+
 def test_precision_check_runs_the_trainer_and_compares_the_first_step(device_check, tmp_path):
     device_check.check_precisions(torch.device("cpu"), tmp_path)
     names = [name for name, _, _ in device_check.RESULTS]

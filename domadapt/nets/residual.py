@@ -1,9 +1,9 @@
 """The ``norms`` checkpoint level: a residual block whose backward pass keeps two maps and runs no convolution twice.
 
 A CycleGAN residual block computes ``out = x + IN(conv2(pad(relu(IN(conv1(pad(x)))))))``, with affine-free
-instance norms ``IN``. For its backward pass autograd keeps five maps of the block's size: the padded input, the
-first convolution's output (the norm's input), the ReLU's output, its padded copy and the second convolution's
-output. Three of those follow cheaply from the others:
+instance norms ``IN``. For its backward pass autograd keeps, besides the block's input, five maps of its size:
+the padded input, the first convolution's output (the norm's input), the ReLU's output, its padded copy and the
+second convolution's output. Three of those follow cheaply from the others:
 
 - the backward pass of an affine-free instance norm needs only its output ``y`` and ``s = 1 / sqrt(var + eps)``
   per sample and channel: ``dc = s (g - mean(g) - y mean(g y))``, the means over the image. So the norms keep
@@ -23,7 +23,8 @@ Dropout between the convolutions (the released MDII code's invariant model) keep
 the positions where the dropped-out ReLU output is positive, which is also where the gradient passes. Under
 autocast the block runs as autocast would run it (inputs and parameters cast to the autocast dtype, the ops in
 that dtype) and returns the gradients in the parameters' dtype. Blocks of another form (batch norm, affine or
-no norm, other layers) keep the ``convs`` level instead: :func:`lean_form` says which form a block has.
+no norm, other layers) keep the ``convs`` level instead, or ``blocks`` where their convolutions are Winograd's:
+:func:`lean_form` says which form a block has.
 """
 
 from __future__ import annotations
