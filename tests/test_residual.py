@@ -41,9 +41,9 @@ def _close(got, want, tol: float) -> bool:
                              for g, w in zip(got, want))
 
 
-def _pair(block: nn.Module, level: str = "norms"):
+def _pair(block: nn.Module):
     lean = copy.deepcopy(block)
-    set_checkpointing(lean, level)
+    set_checkpointing(lean, "norms")
     return block, lean
 
 

@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from domadapt.nets.winograd import WinogradConv2d, winograd_conv2d, winograd_conv2d_backward
+from domadapt.nets.winograd import _is_channels_last, _memory_format as _layout
 
 __all__ = ["LeanForm", "lean_form", "lean_residual"]
 
@@ -103,9 +104,7 @@ def lean_form(conv_block: nn.Sequential) -> LeanForm | None:
 
 
 def _memory_format(x: torch.Tensor) -> torch.memory_format:
-    if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
-        return torch.channels_last
-    return torch.contiguous_format
+    return _layout(_is_channels_last(x))
 
 
 def _norm(c: torch.Tensor, eps: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -126,19 +125,22 @@ def _norm_backward(g: torch.Tensor, y: torch.Tensor, s: torch.Tensor, eps: float
     """The gradient of the norm's input from its output ``y`` and ``s``: batch norm's backward kernel given
     ``y`` as its input with mean 0 and ``s = 1`` computes ``g - mean(g) - y mean(g y)``; then times ``s``."""
     n, ch, h, w = y.shape
-    g = g.contiguous(memory_format=_memory_format(y))  # the kernel is slow, and at batch 1 wrong, on mixed layouts
+    layout = _memory_format(y)
+    g = g.contiguous(memory_format=layout)  # the kernel is slow, and at batch 1 wrong, on mixed layouts
+    whole = n > 1 and layout == torch.contiguous_format  # all samples at once, as (1, N C, H, W)
+    count = n * ch if whole else ch
+    zeros = torch.zeros(count, dtype=s.dtype, device=s.device)
+    ones = torch.ones(count, dtype=s.dtype, device=s.device)
 
-    def one(g1, y1, count):
-        zeros = torch.zeros(count, dtype=s.dtype, device=s.device)
-        ones = torch.ones(count, dtype=s.dtype, device=s.device)
+    def one(g1, y1):
         return torch.ops.aten.native_batch_norm_backward(g1, y1, None, None, None, zeros, ones, True, eps,
                                                          [True, False, False])[0]
     if n == 1:
-        d = one(g, y, ch)
-    elif _memory_format(y) == torch.contiguous_format:
-        d = one(g.view(1, n * ch, h, w), y.view(1, n * ch, h, w), n * ch).view(n, ch, h, w)
+        d = one(g, y)
+    elif whole:
+        d = one(g.view(1, n * ch, h, w), y.view(1, n * ch, h, w)).view(n, ch, h, w)
     else:
-        d = torch.cat([one(g1, y1, ch) for g1, y1 in zip(g.split(1), y.split(1))])
+        d = torch.cat([one(g1, y1) for g1, y1 in zip(g.split(1), y.split(1))])
     return d.mul_(s.view(n, ch, 1, 1).to(d.dtype))
 
 
