@@ -95,11 +95,14 @@ def _mallinfo2():
 
 
 def heap_in_use():
-    """glibc's bytes in use (mallinfo2: arenas + mmapped chunks), or None where there is no mallinfo2."""
+    """glibc's bytes in use (mallinfo2: arenas + mmapped chunks), or None where there is no mallinfo2 or another
+    allocator serves malloc (one preloaded with LD_PRELOAD: glibc's arenas then hold next to nothing)."""
     fn = _mallinfo2()
     if fn is None:
         return None
     m = fn()
+    if m.arena + m.hblkhd < 1 << 20:
+        return None
     return m.uordblks + m.hblkhd
 
 
@@ -492,7 +495,10 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         if size == "128:3:1" and mode.startswith("fast"):
             print(f"[{size}] {mode} vs QUOTED reference: {r['pairs_per_s'] / REFERENCE['pairs_per_s']:.2f}x pairs/s "
                   f"(target >= 3x), peak {peak_bytes(r) / 1e9:.2f} GB (target < {TARGET['peak_gb']} GB)")
-        if "heap_in_use_peak_bytes" in r:
+        if r.get("heap_in_use_peak_bytes") is None and mode != "released" and os.environ.get("LD_PRELOAD"):
+            print(f"[{short(size)} {mode}] memory: malloc is not glibc's here (LD_PRELOAD="
+                  f"{os.environ['LD_PRELOAD']}), so the heap in use is not read")
+        if r.get("heap_in_use_peak_bytes") is not None:
             split = r.get("base_rss_split_kib", {})
             gb = lambda v: f"{v / 1e9:.2f} GB"  # noqa: E731
             base, heap0, heap1 = r["base_rss_kib"] * 1024, r["base_heap_in_use_bytes"], r["heap_in_use_peak_bytes"]

@@ -24,6 +24,24 @@ def test_released_code_inside_the_repository_or_incomplete_is_refused(tmp_path):
     assert "does not hold the released MDII code" in empty["error"] and str(tmp_path) in empty["error"]
 
 
+def test_the_heap_in_use_is_glibc_s_and_not_read_under_another_allocator(monkeypatch):
+    import train_step
+
+    info = train_step._mallinfo2()
+    if info is None:
+        pytest.skip("no glibc mallinfo2 here")
+    used = train_step.heap_in_use()
+    if os.environ.get("LD_PRELOAD") and used is None:
+        pytest.skip("another allocator is preloaded here")
+    assert used > 1 << 20  # this process's arenas: the interpreter and torch allocate through glibc
+
+    class Fake:  # glibc's counters in a process whose malloc a preloaded allocator serves: next to nothing
+        arena, hblkhd, uordblks = 135168, 0, 4096
+
+    monkeypatch.setattr(train_step, "_mallinfo2", lambda: lambda: Fake())
+    assert train_step.heap_in_use() is None
+
+
 def test_the_step_benchmark_measures_the_auto_layout_at_a_tiny_size(tmp_path):
     out = tmp_path / "step.json"
     size = "16:1:2:ngf=4,nef=4,ndf=4,n_blocks=1,invariant_blocks=1,n_layers_d=1"

@@ -212,6 +212,7 @@ def test_a_large_image_goes_through_in_parts_with_the_same_result(monkeypatch, c
     monkeypatch.setattr(winograd, "_TRANSFORMS", transforms)
     assert transforms.rows_per_chunk(2 * 6, 6, 6) == 3 and transforms.rows_per_chunk(2, 6, 6) == 2
     assert transforms.rows_per_chunk(9, 600, 600) == 1  # at least one row
+    assert transforms.rows_per_chunk(8, 6, 6) == 3 and transforms.rows_per_chunk(7, 6, 6) == 3  # 3 + 3 + 2, 3 + 2 + 2
     g = torch.Generator().manual_seed(5)
     x, w, b = torch.randn(2, 5, 22, 23, generator=g), torch.randn(6, 5, 3, 3, generator=g), torch.randn(6, generator=g)
     direct, parts = _both(x, w, b, 1, channels_last=channels_last)  # 2 images x 6 tile rows: 4 parts, the last short
@@ -219,6 +220,19 @@ def test_a_large_image_goes_through_in_parts_with_the_same_result(monkeypatch, c
         assert _rel(got, want) < 2e-5
     sizes = {buf.numel() for buf in transforms._workspaces.values()}
     assert max(sizes) <= transforms.chunk_bytes // 4  # no workspace larger than a part
+
+
+def test_parts_hold_about_part_tiles_tiles_and_come_out_even():
+    transforms = winograd._Transforms()
+    assert (transforms.part_tiles, transforms.chunk_bytes) == (256, 32 << 20)
+    # the invariant model's blocks at 128 x 128, batch 2: 64 tile rows of 32 tiles, 2.4 MB of tiles per part
+    assert transforms.rows_per_chunk(64, 32, 64) == 8
+    assert transforms.rows_per_chunk(8, 8, 256) == 8  # a generator's blocks at 32 x 32: 64 tiles, one part
+    assert transforms.rows_per_chunk(120, 160, 64) == 2  # a 480 x 640 image: 320 tiles per part
+    assert transforms.rows_per_chunk(9, 30, 64) == 9  # 270 tiles: one part
+    assert transforms.rows_per_chunk(11, 30, 64) == 6  # 330 tiles: 6 + 5 rows, not 9 + 2
+    # a part's tiles stay within chunk_bytes where part_tiles would pass it: 1,024 channels, 147 KB a tile
+    assert transforms.rows_per_chunk(64, 32, 1024) == 7 and 36 * 32 * 7 * 1024 * 4 <= transforms.chunk_bytes
 
 
 @pytest.mark.skipif(_NO_CC, reason="no C compiler for the compiled transforms here")

@@ -277,13 +277,15 @@ class _Transforms:
     compiler, for example) and the eager ones above compute the same, slower; and the workspaces.
 
     The compiled path writes the tiles, the transformed filters, the products and the gradients of each (the
-    tile-sized ones 2.25 times an activation, or a part of at most :attr:`chunk_bytes`) into six workspace slots,
-    kept from call to call; only the convolution's output and its input and filter gradients are new tensors (see
-    docs/hardware.md for the step's peak memory). The eager path keeps its products in two of them.
+    tile-sized ones those of a part of about :attr:`part_tiles` tiles, see :meth:`rows_per_chunk`) into six
+    workspace slots, kept from call to call; only the convolution's output and its input and filter gradients are
+    new tensors (see docs/hardware.md for the step's peak memory). The eager path keeps its products in two of
+    them.
     """
 
     kept = 24  # workspaces kept: the most recently used
-    chunk_bytes = 32 << 20  # the compiled path's tiles of one convolution, per workspace: larger images go in parts
+    part_tiles = 256  # the compiled path takes a convolution's tiles about this many at a time (see rows_per_chunk)
+    chunk_bytes = 32 << 20  # and at most this many bytes of tiles per workspace
 
     def __init__(self):
         self.compile = os.environ.get("DOMADAPT_WINOGRAD_COMPILE", "1") != "0"  # "0": eager from the start
@@ -315,10 +317,19 @@ class _Transforms:
         return buf[:numel].view(shape)
 
     def rows_per_chunk(self, tile_rows: int, tile_cols: int, channels: int) -> int:
-        """How many tile rows one call of the compiled transforms covers: all of them where their tiles fit in
-        :attr:`chunk_bytes`, else as many as fit (at least one)."""
+        """How many tile rows one call of the compiled transforms covers: enough rows for :attr:`part_tiles`
+        tiles, fewer where their tiles would pass :attr:`chunk_bytes` (at least one row), all of them where they
+        are fewer; the parts as even as they go.
+
+        Small parts are faster: a part's tiles and products stay in the cache between the transform, the matrix
+        product and the transform back. At 64 channels a part of 256 tiles is 2.4 MB; the invariant model's
+        convolution at 128 x 128, batch 2, was 1.2-1.4x slower in parts of 32 MiB, on a CPU with 1 MiB of L2
+        cache per core and 32 MiB of L3 (docs/hardware.md). Parts of 64 tiles make the matrix products too
+        short."""
         per_row = TILE * TILE * tile_cols * channels * 4
-        return max(1, min(tile_rows, self.chunk_bytes // per_row))
+        most = max(1, min(tile_rows, -(-self.part_tiles // tile_cols), self.chunk_bytes // per_row))
+        parts = -(-tile_rows // most)
+        return -(-tile_rows // parts)
 
     def kernels(self, x: torch.Tensor) -> _Kernels | None:
         """The compiled transforms for ``x`` (float32 on the CPU), while compiling works; else ``None``."""
@@ -402,9 +413,9 @@ def _tiles(slot: int, rows: int, step: int, tw: int, channels: int, like: torch.
 class _CompiledWinogradFunction(torch.autograd.Function):
     """The 3 x 3 convolution of ``x (N, C, H, W)`` with zero padding ``(ph, pw)`` by the compiled transforms, which
     read the padding as zeros and cut partial blocks at the edges: no padded or cropped copies. The tiles go
-    through in parts of at most :attr:`_Transforms.chunk_bytes` each, every tile-sized intermediate in a
-    workspace, so a call allocates only what the direct convolution does (its output; in the backward pass the
-    input and filter gradients), at any image size. Saves only ``x`` and ``w``."""
+    through in parts (:meth:`_Transforms.rows_per_chunk`), every tile-sized intermediate in a workspace, so a call
+    allocates only what the direct convolution does (its output; in the backward pass the input and filter
+    gradients), at any image size. Saves only ``x`` and ``w``."""
 
     @staticmethod
     def forward(ctx, x, w, b, ph, pw, kernels):
