@@ -498,7 +498,7 @@ def report(header: dict, conv: dict, results: list[dict]) -> None:
         if r.get("heap_in_use_peak_bytes") is None and mode != "released" and os.environ.get("LD_PRELOAD"):
             print(f"[{short(size)} {mode}] memory: malloc is not glibc's here (LD_PRELOAD="
                   f"{os.environ['LD_PRELOAD']}), so the heap in use is not read")
-        if r.get("heap_in_use_peak_bytes") is not None:
+        elif r.get("heap_in_use_peak_bytes") is not None:
             split = r.get("base_rss_split_kib", {})
             gb = lambda v: f"{v / 1e9:.2f} GB"  # noqa: E731
             base, heap0, heap1 = r["base_rss_kib"] * 1024, r["base_heap_in_use_bytes"], r["heap_in_use_peak_bytes"]

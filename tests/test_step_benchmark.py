@@ -27,8 +27,7 @@ def test_released_code_inside_the_repository_or_incomplete_is_refused(tmp_path):
 def test_the_heap_in_use_is_glibc_s_and_not_read_under_another_allocator(monkeypatch):
     import train_step
 
-    info = train_step._mallinfo2()
-    if info is None:
+    if train_step._mallinfo2() is None:
         pytest.skip("no glibc mallinfo2 here")
     used = train_step.heap_in_use()
     if os.environ.get("LD_PRELOAD") and used is None:
